@@ -1,0 +1,68 @@
+"""The one pinhole camera model of the project (no Drake dependency).
+
+Camera frame C follows Drake's and OpenCV's convention: +x right, +y down, +z along the optical
+axis. ``X_WC`` is the 4x4 homogeneous pose of the camera in the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics in pixels; defaults are a RealSense-D415-like 640x480 depth camera."""
+
+    width: int = 640
+    height: int = 480
+    fx: float = 615.0
+    fy: float = 615.0
+    cx: float = 319.5
+    cy: float = 239.5
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def project(self, p_C: np.ndarray) -> np.ndarray:
+        """Points (..., 3) in the camera frame -> pixels (..., 2). Points must have z > 0."""
+        p = np.asarray(p_C, dtype=float)
+        if np.any(p[..., 2] <= 0):
+            raise ValueError("cannot project points at or behind the camera (z <= 0)")
+        return np.stack([self.fx * p[..., 0] / p[..., 2] + self.cx,
+                         self.fy * p[..., 1] / p[..., 2] + self.cy], axis=-1)
+
+    def backproject(self, uv: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        """Pixels (..., 2) and depth along the optical axis (...) -> points (..., 3) in C."""
+        uv = np.asarray(uv, dtype=float)
+        z = np.asarray(depth_m, dtype=float)
+        x = (uv[..., 0] - self.cx) / self.fx * z
+        y = (uv[..., 1] - self.cy) / self.fy * z
+        return np.stack([x, y, z], axis=-1)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CameraIntrinsics":
+        missing = {"width", "height", "fx", "fy", "cx", "cy"} - set(d)
+        if missing:
+            raise ValueError(f"camera intrinsics missing fields {sorted(missing)}: {d}")
+        return cls(int(d["width"]), int(d["height"]), float(d["fx"]), float(d["fy"]),
+                   float(d["cx"]), float(d["cy"]))
+
+
+def transform_points(X_AB: np.ndarray, p_B: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 pose to points (..., 3)."""
+    p = np.asarray(p_B, dtype=float)
+    return p @ X_AB[:3, :3].T + X_AB[:3, 3]
+
+
+def invert_pose(X_AB: np.ndarray) -> np.ndarray:
+    R, t = X_AB[:3, :3], X_AB[:3, 3]
+    X = np.eye(4)
+    X[:3, :3] = R.T
+    X[:3, 3] = -R.T @ t
+    return X

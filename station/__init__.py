@@ -1,0 +1,1 @@
+"""The Drake pick station: the composition root (diagram builder, detector system, command line)."""
