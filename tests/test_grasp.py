@@ -33,7 +33,7 @@ def test_angle_classes_paper_convention():
     # classes 1 and 19 are the same physical orientation
     assert angle_difference_deg(class_to_angle(1), class_to_angle(19)) == 0.0
     assert angle_to_class(89.9) == 19 and angle_to_class(-89.9) == 1  # same orientation
-    assert angle_to_class(84.0) == 19
+    assert angle_to_class(86.0) == 19 and angle_to_class(84.0) == 18
     for k in range(1, 20):
         assert angle_to_class(class_to_angle(k)) in ((1, 19) if k in (1, 19) else (k,))
     assert angle_to_class(0.0, num_classes=7) == 4
