@@ -1,0 +1,96 @@
+"""Grasp selection policies of the paper's physical experiment.
+
+* ``top1``: the highest-scoring grasp.
+* ``center``: among the top ``N = 25`` grasps, the one nearest to its object's image centre. The
+  centre is estimated from the observation only (never the simulator's ground truth): the depth
+  image is turned into world heights, pixels more than ``min_height_m`` above the table form a mask,
+  the mask is split into connected blobs (``cv2.connectedComponentsWithStats``), and each blob's
+  pixel centroid is an object centre. A candidate is measured against the blob that contains its
+  centre pixel, or else the blob whose centroid is nearest.
+
+Both policies return an *ordered candidate list*: the first entry is the policy's choice, the rest
+are the fall-backs the planner tries when a grasp is unreachable (``top1``: by score; ``center``:
+the rest of the top N by distance, then everything else by score).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from perception.camera import CameraIntrinsics
+from perception.grasp import Grasp, rank
+from planning.backprojection import estimate_table_z, height_map
+
+POLICIES = ("top1", "center")
+DEFAULT_TOP_N = 25
+
+
+@dataclass(frozen=True)
+class Blob:
+    """One object-like region of the depth image above the table."""
+
+    label: int
+    centroid_px: tuple[float, float]
+    area_px: int
+    top_z_m: float
+
+
+def segment_objects(depth_m: np.ndarray, intrinsics: CameraIntrinsics, X_WC,
+                    table_z: float | None = None, min_height_m: float = 0.01,
+                    min_area_px: int = 30) -> tuple[list[Blob], np.ndarray]:
+    """Blobs above the table plane and the label image (0 = table / no depth)."""
+    if table_z is None:
+        table_z = estimate_table_z(depth_m, intrinsics, X_WC)
+    z = height_map(depth_m, intrinsics, X_WC)
+    mask = (np.nan_to_num(z, nan=-np.inf) > table_z + min_height_m).astype(np.uint8)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    blobs: list[Blob] = []
+    for k in range(1, n):
+        area = int(stats[k, cv2.CC_STAT_AREA])
+        if area < min_area_px:
+            labels[labels == k] = 0
+            continue
+        top = float(np.nanmax(np.where(labels == k, z, np.nan)))
+        blobs.append(Blob(k, (float(cents[k, 0]), float(cents[k, 1])), area, top))
+    return blobs, labels
+
+
+def _distance_to_centre(g: Grasp, blobs: list[Blob], labels: np.ndarray) -> float:
+    if not blobs:
+        return float("inf")
+    u, v = (int(round(c)) for c in g.center_px)
+    h, w = labels.shape
+    by_label = {b.label: b for b in blobs}
+    c = np.asarray(g.center_px)
+    if 0 <= u < w and 0 <= v < h and int(labels[v, u]) in by_label:
+        return float(np.linalg.norm(c - by_label[int(labels[v, u])].centroid_px))
+    return float(min(np.linalg.norm(c - b.centroid_px) for b in blobs))
+
+
+def order_candidates(grasps: list[Grasp], policy: str = "top1", depth_m: np.ndarray | None = None,
+                     intrinsics: CameraIntrinsics | None = None, X_WC=None,
+                     table_z: float | None = None, top_n: int = DEFAULT_TOP_N) -> list[Grasp]:
+    """All grasps in the order the planner should try them (first = the policy's choice)."""
+    ranked = rank(grasps)
+    if policy == "top1" or not ranked:
+        return ranked
+    if policy != "center":
+        raise ValueError(f"unknown selection policy {policy!r}; choose from {POLICIES}")
+    if depth_m is None or intrinsics is None or X_WC is None:
+        raise ValueError("the 'center' policy needs depth_m, intrinsics and X_WC")
+    blobs, labels = segment_objects(depth_m, intrinsics, X_WC, table_z)
+    head, tail = ranked[:top_n], ranked[top_n:]
+    dist = [_distance_to_centre(g, blobs, labels) for g in head]
+    # Stable: equal distances keep the score order.
+    order = sorted(range(len(head)), key=lambda i: (dist[i], i))
+    return [head[i] for i in order] + tail
+
+
+def select(grasps: list[Grasp], policy: str = "top1", **kwargs) -> Grasp | None:
+    """The policy's single choice (None when there is no grasp)."""
+    ordered = order_candidates(grasps, policy, **kwargs)
+    return ordered[0] if ordered else None

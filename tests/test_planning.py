@@ -1,0 +1,165 @@
+"""Planning: back-projection (known answers on a synthetic pinhole scene), selection, motion."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from perception.camera import CameraIntrinsics
+from perception.grasp import Grasp
+from planning.backprojection import (BackprojectionParams, backproject_grasp, estimate_table_z,
+                                     project_grasp_pose, top_down_rotation)
+from planning.gripper import WSG50
+from planning.selection import order_candidates, segment_objects
+
+INTR = CameraIntrinsics()
+TABLE_Z = 0.0
+
+
+def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """X_WC of a camera at ``eye`` looking at ``target`` (z_C forward, y_C down)."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, float))
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([x, y, z])
+    X[:3, 3] = eye
+    return X
+
+
+def render_boxes(X_WC, boxes, intr=INTR, table_z=TABLE_Z) -> np.ndarray:
+    """Exact pinhole depth (along the optical axis) of a table plane and axis-aligned boxes
+    given as (xmin, xmax, ymin, ymax, height) standing on the table."""
+    vv, uu = np.mgrid[0:intr.height, 0:intr.width].astype(float)
+    d_C = np.stack([(uu - intr.cx) / intr.fx, (vv - intr.cy) / intr.fy, np.ones_like(uu)], -1)
+    d_W = d_C @ X_WC[:3, :3].T            # scaled so that the camera-z component is 1
+    o = X_WC[:3, 3]
+    t = (table_z - o[2]) / d_W[..., 2]     # the table
+    t = np.where(t > 0, t, np.inf)
+    for (x0, x1, y0, y1, h) in boxes:
+        top = table_z + h
+        s = (top - o[2]) / d_W[..., 2]     # the box top
+        p = o + s[..., None] * d_W
+        hit = (s > 0) & (p[..., 0] >= x0) & (p[..., 0] <= x1) & (p[..., 1] >= y0) & (p[..., 1] <= y1)
+        t = np.where(hit & (s < t), s, t)
+        # the four side faces
+        for axis, val, (a, b, c0, c1) in ((0, x0, (1, 2, y0, y1)), (0, x1, (1, 2, y0, y1)),
+                                          (1, y0, (0, 2, x0, x1)), (1, y1, (0, 2, x0, x1))):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = (val - o[axis]) / d_W[..., axis]
+            p = o + s[..., None] * d_W
+            hit = ((s > 0) & (p[..., a] >= c0) & (p[..., a] <= c1) & (p[..., 2] >= table_z)
+                   & (p[..., 2] <= top))
+            t = np.where(hit & (s < t), s, t)
+    return t.astype(np.float64)  # t is the camera-z distance because d_C has z = 1
+
+
+NO_MARGIN = BackprojectionParams(opening_margin_frac=0.0, opening_margin_m=0.0,
+                                 finger_clearance_m=0.0, scan_factor=0.0)
+
+
+def test_backprojection_known_answer_top_down_camera():
+    X_WC = look_at([0.5, 0.0, 0.9], [0.5, 0.0, 0.0])
+    box = (0.47, 0.53, -0.04, 0.04, 0.07)  # 6 cm x 8 cm x 7 cm box centred at (0.5, 0)
+    depth = render_boxes(X_WC, [box])
+    # An image grasp across the box's x extent, centred on the box, 10 cm opening on the top face.
+    truth = np.eye(4)
+    truth[:3, :3] = top_down_rotation(np.array([1.0, 0.0, 0.0]))
+    truth[:3, 3] = [0.5, 0.0, 0.07]
+    g = project_grasp_pose(truth, 0.10, 0.02, INTR, X_WC)
+    gp = backproject_grasp(g, depth, INTR, X_WC, table_z=TABLE_Z, params=NO_MARGIN)
+    assert gp.on_object
+    assert abs(gp.surface_z_m - 0.07) < 1e-4
+    expected = truth[:3, 3] - [0.0, 0.0, NO_MARGIN.grasp_depth_m]
+    assert np.linalg.norm(gp.position - expected) < 5e-4
+    assert abs(gp.opening_m - 0.10) < 5e-4
+    assert abs(abs(gp.closing_axis_W @ [1.0, 0.0, 0.0]) - 1.0) < 1e-6
+    np.testing.assert_allclose(gp.X_WG[:3, 2], [0, 0, -1], atol=1e-12)
+    # The table height estimate from the image alone agrees.
+    assert abs(estimate_table_z(depth, INTR, X_WC) - TABLE_Z) < 2e-3
+
+
+def test_backprojection_tilted_camera_and_robust_to_holes():
+    X_WC = look_at([0.2, -0.35, 0.75], [0.55, 0.05, 0.0], up=(0.0, 0.0, -1.0))
+    box = (0.52, 0.58, 0.02, 0.08, 0.06)
+    depth = render_boxes(X_WC, [box])
+    rng = np.random.default_rng(0)
+    holes = rng.random(depth.shape) < 0.15         # 15 % of the pixels lose their depth
+    depth[holes] = 0.0
+    speckle = rng.random(depth.shape) < 0.02       # and 2 % are wildly wrong
+    depth[speckle] *= 1.5
+    truth = np.eye(4)
+    truth[:3, :3] = top_down_rotation(np.array([math.cos(0.6), math.sin(0.6), 0.0]))
+    truth[:3, 3] = [0.55, 0.05, 0.06]
+    g = project_grasp_pose(truth, 0.04, 0.015, INTR, X_WC)
+    gp = backproject_grasp(g, depth, INTR, X_WC, table_z=TABLE_Z, params=NO_MARGIN)
+    assert abs(gp.surface_z_m - 0.06) < 5e-4
+    np.testing.assert_allclose(gp.position[:2], truth[:2, 3], atol=1e-3)
+    assert abs(gp.closing_axis_W @ truth[:3, 0]) > math.cos(math.radians(0.5))
+    assert abs(gp.opening_m - 0.04) < 1e-3
+
+
+def test_pose_round_trip():
+    """pose -> image rectangle -> pose, for several poses and a tilted camera."""
+    X_WC = look_at([0.1, 0.3, 0.8], [0.5, 0.0, 0.0], up=(0.0, 0.0, -1.0))
+    box = (0.40, 0.60, -0.10, 0.10, 0.04)   # a wide slab: every grasp below lands on its top
+    depth = render_boxes(X_WC, [box])
+    params = BackprojectionParams(opening_margin_frac=0.0, opening_margin_m=0.0,
+                                  finger_clearance_m=0.0, scan_factor=0.0, grasp_depth_m=0.0)
+    for k, (x, y, yaw, opening) in enumerate([(0.5, 0.0, 0.0, 0.05), (0.45, -0.05, 1.0, 0.08),
+                                              (0.55, 0.06, -2.2, 0.03)]):
+        X = np.eye(4)
+        X[:3, :3] = top_down_rotation(np.array([math.cos(yaw), math.sin(yaw), 0.0]))
+        X[:3, 3] = [x, y, 0.04]
+        g = project_grasp_pose(X, opening, WSG50.finger_width_m, INTR, X_WC)
+        gp = backproject_grasp(g, depth, INTR, X_WC, table_z=TABLE_Z, params=params)
+        np.testing.assert_allclose(gp.position, X[:3, 3], atol=5e-4, err_msg=f"pose {k}")
+        assert abs(gp.closing_axis_W @ X[:3, 0]) > math.cos(math.radians(0.5))
+        assert abs(gp.opening_m - opening) < 5e-4
+        g2 = project_grasp_pose(gp.X_WG, gp.opening_m, WSG50.finger_width_m, INTR, X_WC)
+        assert np.hypot(*(np.subtract(g2.center_px, g.center_px))) < 0.5
+
+
+def test_grasp_height_respects_the_table_and_opening_covers_the_object():
+    X_WC = look_at([0.5, 0.0, 0.9], [0.5, 0.0, 0.0])
+    flat = (0.455, 0.545, -0.03, 0.03, 0.015)  # a 1.5 cm tall, 9 cm long flat object
+    depth = render_boxes(X_WC, [flat])
+    truth = np.eye(4)
+    truth[:3, :3] = top_down_rotation(np.array([1.0, 0.0, 0.0]))
+    truth[:3, 3] = [0.5, 0.0, 0.015]
+    # A too-narrow rectangle (6 cm) over a 9 cm object: the depth scan widens the opening.
+    g = project_grasp_pose(truth, 0.06, 0.02, INTR, X_WC)
+    gp = backproject_grasp(g, depth, INTR, X_WC, table_z=TABLE_Z)
+    tip_z = gp.position[2] - WSG50.tip_depth_m
+    assert tip_z >= TABLE_Z + BackprojectionParams().tip_clearance_m - 1e-9
+    assert gp.extent_m is not None and abs(gp.extent_m - 0.09) < 3e-3
+    assert gp.opening_m >= 0.09 + 0.01 and gp.opening_m <= WSG50.max_opening_m
+
+
+def test_segmentation_and_center_policy():
+    X_WC = look_at([0.5, 0.0, 0.9], [0.5, 0.0, 0.0])
+    boxes = [(0.40, 0.46, -0.10, -0.04, 0.05), (0.55, 0.61, 0.02, 0.10, 0.03)]
+    depth = render_boxes(X_WC, boxes)
+    blobs, labels = segment_objects(depth, INTR, X_WC, table_z=TABLE_Z)
+    assert len(blobs) == 2
+    X_CW = np.linalg.inv(X_WC)
+    centres = sorted(INTR.project((X_CW @ [0.5 * (b[0] + b[1]), 0.5 * (b[2] + b[3]), b[4], 1.0])[:3])
+                     .tolist() for b in boxes)
+    got = sorted(list(b.centroid_px) for b in blobs)
+    np.testing.assert_allclose(got, centres, atol=1.0)
+    c0 = np.array(centres[0])
+    off = Grasp(tuple(c0 + [15.0, 0.0]), 0.0, 40.0, 15.0, score=0.9)
+    on = Grasp(tuple(c0 + [1.0, 1.0]), 0.0, 40.0, 15.0, score=0.5)
+    assert order_candidates([on, off], "top1")[0] is off
+    ordered = order_candidates([on, off], "center", depth_m=depth, intrinsics=INTR, X_WC=X_WC,
+                               table_z=TABLE_Z)
+    assert ordered[0] is on and ordered[1] is off
+    with pytest.raises(ValueError):
+        order_candidates([on], "nope")
