@@ -481,3 +481,174 @@ def label_objects(objects, intrinsics: CameraIntrinsics, X_WC: np.ndarray,
             ol.negative_grasps.append(Grasp3D(X, w, pre, ol.object_id, 0.0, reason))
             ol.negatives.append(g2)
     return SceneLabels([ol for ol, _, _ in out])
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation without an arm: a free-floating gripper closes at a labelled grasp and lifts
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class TrialResult:
+    object_id: int
+    reason: str          # the label's reason: "ok" for positives
+    held: bool
+    lift_m: float        # how far the object rose
+    final_opening_m: float
+
+
+def _convex_pieces(spec) -> list[trimesh.Trimesh]:
+    pieces = getattr(spec, "collision_pieces", None)
+    out = []
+    for piece in pieces or []:
+        if isinstance(piece, trimesh.Trimesh):
+            out.append(piece)
+        elif hasattr(piece, "mesh") and isinstance(piece.mesh, trimesh.Trimesh):
+            out.append(piece.mesh)
+    return out or [spec.visual_mesh.convex_hull]
+
+
+def _add_object(plant, spec, X_WO, mu: float, name: str):
+    """A free body with the object's collision pieces (convex meshes) and its mass/inertia."""
+    from pydrake.common import MemoryFile
+    from pydrake.geometry import Convex, InMemoryMesh, ProximityProperties
+    from pydrake.multibody.plant import CoulombFriction
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.tree import SpatialInertia, UnitInertia
+
+    mesh = spec.visual_mesh
+    mass = float(getattr(spec, "mass_kg", 0.1) or 0.1)
+    hull = mesh if mesh.is_volume else mesh.convex_hull
+    com = np.asarray(hull.center_mass, dtype=float)
+    I = np.asarray(hull.moment_inertia, dtype=float) / max(hull.mass, 1e-12) * mass
+    inst = plant.AddModelInstance(name)
+    G = UnitInertia(I[0, 0] / mass, I[1, 1] / mass, I[2, 2] / mass,
+                    I[0, 1] / mass, I[0, 2] / mass, I[1, 2] / mass)
+    body = plant.AddRigidBody(name, inst, SpatialInertia(mass, com, G))
+    props = ProximityProperties()
+    props.AddProperty("material", "coulomb_friction", CoulombFriction(mu, mu))
+    props.AddProperty("material", "point_contact_stiffness", 1e5)
+    props.AddProperty("material", "hunt_crossley_dissipation", 20.0)
+    for i, piece in enumerate(_convex_pieces(spec)):
+        text = piece.export(file_type="obj")
+        data = MemoryFile(text.encode() if isinstance(text, str) else text, ".obj", f"{name}_{i}.obj")
+        plant.RegisterCollisionGeometry(body, RigidTransform(), Convex(InMemoryMesh(mesh_file=data)),
+                                        f"{name}_c{i}", props)
+    return body, RigidTransform(np.asarray(X_WO, dtype=float))
+
+
+def _add_gripper(plant, X_WG, pre_open: float, gripper: GripperGeometry, force_n: float, pad_mu: float):
+    from pydrake.geometry import Box, ProximityProperties
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction
+    from pydrake.multibody.tree import (FixedOffsetFrame, PdControllerGains, PrismaticJoint,
+                                        SpatialInertia, UnitInertia)
+
+    g = gripper
+    inst = plant.AddModelInstance("free_gripper")
+    palm = plant.AddRigidBody("palm", inst, SpatialInertia(0.5, np.zeros(3), UnitInertia.SolidBox(*g.palm_size_m)))
+    fsize = (g.finger_thickness_m, g.finger_width_m, g.finger_length_m)
+    fz = (g.palm_face_z_m + g.tip_depth_m) / 2
+    fingers = []
+    props = ProximityProperties()
+    props.AddProperty("material", "coulomb_friction", CoulombFriction(pad_mu, pad_mu))
+    props.AddProperty("material", "point_contact_stiffness", 2e5)
+    props.AddProperty("material", "hunt_crossley_dissipation", 20.0)
+    px, py, pz = g.palm_size_m
+    plant.RegisterCollisionGeometry(palm, RigidTransform([0, 0, g.palm_face_z_m - pz / 2]),
+                                    Box(px, py, pz), "palm", props)
+    X_WG = RigidTransform(np.asarray(X_WG, dtype=float))
+    F = plant.AddFrame(FixedOffsetFrame("grasp_start", plant.world_frame(), X_WG))
+    axis_up = X_WG.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
+    lift = plant.AddJoint(PrismaticJoint("lift", F, palm.body_frame(), axis_up))
+    for side, sign in (("right", 1.0), ("left", -1.0)):
+        f = plant.AddRigidBody(f"finger_{side}", inst,
+                               SpatialInertia(0.05, np.zeros(3), UnitInertia.SolidBox(*fsize)))
+        plant.RegisterCollisionGeometry(f, RigidTransform([sign * g.finger_thickness_m / 2, 0, fz]),
+                                        Box(*fsize), f"finger_{side}", props)
+        j = plant.AddJoint(PrismaticJoint(f"finger_{side}_joint", palm.body_frame(), f.body_frame(),
+                                          [sign, 0.0, 0.0], 0.0, g.max_opening_m / 2))
+        fingers.append(j)
+    a = plant.AddJointActuator("lift", lift, 60.0)
+    a.set_controller_gains(PdControllerGains(p=4000.0, d=200.0))
+    for j in fingers:
+        a = plant.AddJointActuator(j.name(), j, force_n)
+        a.set_controller_gains(PdControllerGains(p=5000.0, d=20.0))
+    plant.mutable_gravity_field().set_enabled(inst, False)
+    return inst, lift, fingers
+
+
+def simulate_grasp(objects, grasp: Grasp3D, table_z: float = 0.0, gripper: GripperGeometry = WSG50,
+                   force_n: float = 40.0, lift_m: float = 0.15, time_step_s: float = 0.002,
+                   object_mu: float = 0.5, pad_mu: float = 1.0, approach_m: float = 0.10,
+                   meshcat=None) -> TrialResult:
+    """Descend a free-floating WSG along z_G onto ``grasp`` (fingers at its pre-grasp opening),
+    close it with ``force_n``, then lift by ``lift_m``.
+
+    The object counts as held if it rose by at least 60 % of ``lift_m`` and stays between the
+    fingers. Every other object of the scene is present (they may be disturbed).
+    """
+    from pydrake.geometry import Box, ProximityProperties
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    plant, _sg = AddMultibodyPlantSceneGraph(builder, time_step_s)
+    plant.set_discrete_contact_approximation(
+        __import__("pydrake.multibody.plant", fromlist=["DiscreteContactApproximation"])
+        .DiscreteContactApproximation.kSap)
+    props = ProximityProperties()
+    props.AddProperty("material", "coulomb_friction", CoulombFriction(object_mu, object_mu))
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, table_z - 0.05]),
+                                    Box(2.0, 2.0, 0.1), "table", props)
+    bodies = []
+    target = None
+    for i, (spec, X_WO) in enumerate(objects):
+        body, X = _add_object(plant, spec, X_WO, object_mu, f"obj{i}_{int(spec.object_id)}")
+        bodies.append((body, X))
+        if int(spec.object_id) == int(grasp.object_id):
+            target = body
+    inst, lift, fingers = _add_gripper(plant, grasp.X_WG, grasp.pregrasp_opening_m, gripper, force_n, pad_mu)
+    plant.Finalize()
+    if meshcat is not None:
+        from pydrake.visualization import AddDefaultVisualization
+        AddDefaultVisualization(builder, meshcat)
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    pctx = plant.GetMyMutableContextFromRoot(ctx)
+    for body, X in bodies:
+        plant.SetFreeBodyPose(pctx, body, X)
+    half = grasp.pregrasp_opening_m / 2
+    for j in fingers:
+        j.set_translation(pctx, half)
+    port = plant.get_desired_state_input_port(inst)
+    # actuator order = order added: lift, right, left
+    def command(z: float, finger_q: float):
+        port.FixValue(pctx, np.array([z, finger_q, finger_q, 0.0, 0.0, 0.0]))
+    z0 = plant.EvalBodyPoseInWorld(pctx, target).translation()[2] if target is not None else 0.0
+    # descend from approach_m above the grasp (so a colliding label really collides), close, lift
+    lift.set_translation(pctx, approach_m)
+    command(approach_m, half)
+    sim.Initialize()
+    t = 0.0
+    for k in range(1, 11):
+        t += 0.04
+        command(approach_m * (1 - k / 10), half)
+        sim.AdvanceTo(t)
+    t += 0.1
+    sim.AdvanceTo(t)
+    command(0.0, 0.0)
+    t += 0.35
+    sim.AdvanceTo(t)
+    for k in range(1, 21):
+        command(lift_m * k / 20, 0.0)
+        t += 0.04
+        sim.AdvanceTo(t)
+    t += 0.3
+    sim.AdvanceTo(t)
+    z1 = plant.EvalBodyPoseInWorld(pctx, target).translation()[2] if target is not None else 0.0
+    opening = float(sum(j.get_translation(pctx) for j in fingers))
+    rise = float(z1 - z0)
+    held = bool(rise > 0.6 * lift_m and opening > 1e-3)
+    return TrialResult(int(grasp.object_id), grasp.reason, held, rise, opening)
