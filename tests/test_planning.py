@@ -163,3 +163,59 @@ def test_segmentation_and_center_policy():
     assert ordered[0] is on and ordered[1] is off
     with pytest.raises(ValueError):
         order_candidates([on], "nope")
+
+
+# ---- motion ---------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def planner():
+    from planning.motion import MotionPlanner
+
+    return MotionPlanner()
+
+
+def _top_down(x, y, z, yaw=0.0):
+    from planning.backprojection import GraspPose
+
+    X = np.eye(4)
+    X[:3, :3] = top_down_rotation(np.array([math.cos(yaw), math.sin(yaw), 0.0]))
+    X[:3, 3] = [x, y, z]
+    return GraspPose(X, 0.06, z + 0.02, 0.0, z + 0.02)
+
+
+def test_motion_plan_tracks_keyframes_within_limits(planner):
+    arm = planner.arm
+    gp = _top_down(0.55, 0.08, 0.03, yaw=0.7)
+    plan = planner.plan(gp, arm.nominal_q)
+    # Inside the joint limits, under the velocity limits, zero velocity at both ends.
+    assert np.all(plan.q >= arm.q_lo) and np.all(plan.q <= arm.q_hi)
+    v = np.diff(plan.q, axis=0) / np.diff(plan.times)[:, None]
+    assert np.all(np.abs(v) <= arm.v_max * planner.params.velocity_fraction + 1e-9)
+    # The grasp keyframe is reached, up to the x_G sign (the planner may flip the closing axis).
+    j = int(np.argmin(np.abs(plan.times - plan.keyframe_times["grasp"])))
+    X = arm.fk(plan.q[j]).GetAsMatrix4()
+    assert np.linalg.norm(X[:3, 3] - gp.X_WG[:3, 3]) < 2e-3
+    assert abs(X[:3, 0] @ gp.X_WG[:3, 0]) > math.cos(math.radians(2))
+    np.testing.assert_allclose(X[:3, 2], [0, 0, -1], atol=0.035)
+    # The approach is vertical: between pre-grasp and grasp the gripper stays above the grasp point.
+    t0, t1 = plan.keyframe_times["pregrasp"], plan.keyframe_times["grasp"]
+    for qk in plan.q[(plan.times >= t0) & (plan.times <= t1)]:
+        p = arm.fk(qk).translation()
+        assert np.linalg.norm(p[:2] - gp.X_WG[:2, 3]) < 3e-3
+    # The lift raises the grasp frame by lift_m.
+    X_end = arm.fk(plan.q[-1]).GetAsMatrix4()
+    assert abs(X_end[2, 3] - gp.X_WG[2, 3] - planner.params.lift_m) < 2e-3
+
+
+def test_unreachable_grasp_falls_back_to_the_next(planner):
+    from planning.motion import Unreachable, plan_first_reachable
+
+    far = _top_down(1.60, 0.0, 0.03)        # 1.6 m away: beyond the arm's reach
+    near = _top_down(0.50, -0.05, 0.03, yaw=-1.2)
+    with pytest.raises(Unreachable):
+        planner.plan(far, planner.arm.nominal_q)
+    plan, index, attempts = plan_first_reachable(planner, [("far", far), ("near", near)],
+                                                 planner.arm.nominal_q)
+    assert plan is not None and index == 1
+    assert len(attempts) == 1 and "Unreachable" in attempts[0].reason
+    plan, index, attempts = plan_first_reachable(planner, [("far", far)], planner.arm.nominal_q)
+    assert plan is None and index is None and len(attempts) == 1
