@@ -127,8 +127,16 @@ class Station:
     def specs(self) -> list:
         return [o.spec for o in self.objects]
 
+    def station_context(self, context):
+        """The station diagram's context, given it or the root context of an enclosing diagram."""
+        try:
+            return self.diagram.GetMyMutableContextFromRoot(context)
+        except RuntimeError:  # already a (non-root) station subcontext
+            return context
+
     def plant_context(self, context):
-        return self.plant.GetMyContextFromRoot(context)
+        """The plant's context, given the station's context or any enclosing root context."""
+        return self.diagram.GetMutableSubsystemContext(self.plant, self.station_context(context))
 
     def object_by_id(self, object_id: int) -> StationObject:
         for o in self.objects:
@@ -403,6 +411,7 @@ def fix_default_inputs(station: Station, context, q: np.ndarray | None = None,
         return
     cfg = station.config
     d = station.diagram
+    context = station.station_context(context)
     if q is None:
         q = station.plant.GetPositions(station.plant_context(context), station.iiwa)
     d.GetInputPort("iiwa.position").FixValue(context, np.asarray(q, float))

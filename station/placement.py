@@ -197,6 +197,7 @@ def label_to_object_ids(station: Station, label_raw: np.ndarray) -> np.ndarray:
 def capture(station: Station, context) -> Capture:
     """Render RGB, depth and labels at the context's state, with the camera and object poses."""
     d = station.diagram
+    context = station.station_context(context)
     rgba = d.GetOutputPort("camera.rgb_image").Eval(context).data
     depth = d.GetOutputPort("camera.depth_image").Eval(context).data[..., 0].astype(np.float32)
     label_raw = d.GetOutputPort("camera.label_image").Eval(context).data[..., 0]

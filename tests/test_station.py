@@ -1,0 +1,194 @@
+"""The station diagram: arm control, grasp-and-lift, camera geometry, seeded scenes, config errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.solvers import Solve
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from station.builder import BoxSpec, build_station, fix_default_inputs
+from station.config import StationConfig
+from station.placement import capture, new_scene, sample_placement, set_object_poses
+
+
+def _boxes(n=3, seed=0):
+    rng = np.random.default_rng(seed)
+    return [BoxSpec(f"box{i}", i + 1, tuple(rng.uniform(0.03, 0.07, 3)), mass_kg=0.1,
+                    rgba=(*rng.uniform(0, 1, 3), 1.0)) for i in range(n)]
+
+
+def _ik(station, plant_context, p_WG, q_guess):
+    plant = station.plant
+    ik = InverseKinematics(plant, plant_context, with_joint_limits=True)
+    G = station.grasp_frame()
+    ik.AddPositionConstraint(G, np.zeros(3), plant.world_frame(), np.asarray(p_WG) - 1e-4,
+                             np.asarray(p_WG) + 1e-4)
+    ik.AddOrientationConstraint(G, RotationMatrix(), plant.world_frame(),
+                                RotationMatrix(RollPitchYaw(np.pi, 0, 0)), 1e-3)
+    q_full = plant.GetPositions(plant_context).copy()
+    iq = plant.GetJointByName("iiwa_joint_1", station.iiwa).position_start()
+    q_full[iq:iq + 7] = q_guess
+    prog = ik.prog()
+    prog.AddQuadraticErrorCost(np.eye(len(q_full)), q_full, ik.q())
+    prog.SetInitialGuess(ik.q(), q_full)
+    result = Solve(prog)
+    q = result.GetSolution(ik.q())
+    plant.SetPositions(plant_context, q)
+    err = np.linalg.norm(plant.CalcRelativeTransform(plant_context, plant.world_frame(), G)
+                         .translation() - p_WG)
+    assert err < 2e-3, f"IK failed for {p_WG}: error {err}"
+    return plant.GetPositions(plant_context, station.iiwa)
+
+
+@pytest.fixture(scope="module")
+def robot_station():
+    return build_station(StationConfig(), objects=[BoxSpec("box", 1, (0.04, 0.06, 0.05), 0.15,
+                                                           (0.2, 0.4, 0.9, 1.0))])
+
+
+def test_ports_exported(robot_station):
+    d = robot_station.diagram
+    sizes_in = {"iiwa.position": 7, "wsg.position": 1, "wsg.force_limit": 1}
+    for name, n in sizes_in.items():
+        assert d.GetInputPort(name).size() == n
+    assert d.GetOutputPort("iiwa.state").size() == 14
+    assert d.GetOutputPort("wsg.state").size() == 2
+    for name in ("camera.rgb_image", "camera.depth_image", "camera.label_image", "body_poses",
+                 "contact_results"):
+        d.GetOutputPort(name)
+    # grasp frame readable from the plant
+    ctx = robot_station.plant.CreateDefaultContext()
+    X_WG = robot_station.plant.CalcRelativeTransform(ctx, robot_station.plant.world_frame(),
+                                                     robot_station.grasp_frame())
+    assert X_WG.rotation().matrix()[2, 2] < -0.99  # home pose: gripper pointing down
+
+
+def test_arm_reaches_commanded_joint_positions(robot_station):
+    st = robot_station
+    ctx = st.diagram.CreateDefaultContext()
+    q_target = np.asarray(st.config.iiwa_home_q) + np.array([0.3, 0.2, -0.2, 0.25, 0.3, -0.2, 0.4])
+    fix_default_inputs(st, ctx, q=q_target)
+    sim = Simulator(st.diagram, ctx)
+    sim.Initialize()
+    sim.AdvanceTo(2.0)
+    state = st.diagram.GetOutputPort("iiwa.state").Eval(ctx)
+    assert np.abs(state[:7] - q_target).max() < 0.01
+    assert np.abs(state[7:]).max() < 0.02
+
+
+def test_gripper_closes_and_holds_box_while_lifting(robot_station):
+    st = robot_station
+    plant = st.plant
+    box = st.objects[0]
+    p_box = np.array([0.55, 0.0, 0.025])
+    ik_ctx = plant.CreateDefaultContext()
+    q_home = np.asarray(st.config.iiwa_home_q)
+    q_pre = _ik(st, ik_ctx, p_box + [0, 0, 0.15], q_home)
+    q_grasp = _ik(st, ik_ctx, p_box + [0, 0, 0.005], q_pre)
+    q_lift = _ik(st, ik_ctx, p_box + [0, 0, 0.205], q_grasp)
+
+    times = [0.0, 1.5, 2.5, 3.3, 5.0, 6.0]
+    qs = np.column_stack([q_home, q_pre, q_grasp, q_grasp, q_lift, q_lift])
+    widths = np.array([[0.1, 0.1, 0.1, 0.0, 0.0, 0.0]])
+    # close from t = 2.6 s: zero-order hold keeps the wsg open until then
+    wsg_times = [0.0, 2.6, 6.0]
+    wsg = np.array([[0.1, 0.0, 0.0]])
+
+    builder = DiagramBuilder()
+    station = builder.AddSystem(st.diagram)
+    arm_src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, qs)))
+    wsg_src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(wsg_times, wsg)))
+    builder.Connect(arm_src.get_output_port(), station.GetInputPort("iiwa.position"))
+    builder.Connect(wsg_src.get_output_port(), station.GetInputPort("wsg.position"))
+    diagram = builder.Build()
+    ctx = diagram.CreateDefaultContext()
+    sctx = diagram.GetMutableSubsystemContext(station, ctx)
+    station.GetInputPort("wsg.force_limit").FixValue(sctx, [40.0])
+    set_object_poses(st, sctx, {1: RigidTransform(p_box + [0, 0, 0.001]).GetAsMatrix4()})
+    sim = Simulator(diagram, ctx)
+    sim.Initialize()
+    sim.AdvanceTo(2.5)
+    z0 = plant.EvalBodyPoseInWorld(st.plant_context(sctx), box.body).translation()[2]
+    sim.AdvanceTo(6.0)
+    X_WO = plant.EvalBodyPoseInWorld(st.plant_context(sctx), box.body)
+    X_WG = plant.CalcRelativeTransform(st.plant_context(sctx), plant.world_frame(), st.grasp_frame())
+    lift = X_WO.translation()[2] - z0
+    opening = station.GetOutputPort("wsg.state").Eval(sctx)[0]
+    assert abs(lift - 0.20) < 0.01, f"box lifted {lift:.3f} m, expected 0.20"
+    assert opening == pytest.approx(0.04, abs=0.003)  # fingers rest on the 4 cm faces
+    # the box did not slip in the hand
+    assert np.linalg.norm(X_WG.inverse().multiply(X_WO).translation()[:2]) < 0.005
+
+
+def test_depth_matches_known_geometry():
+    cfg = StationConfig(include_robot=False)
+    st = build_station(cfg, objects=[BoxSpec("box", 7, (0.06, 0.06, 0.05))])
+    ctx = st.diagram.CreateDefaultContext()
+    p = np.array([0.55, 0.0, 0.025])
+    set_object_poses(st, ctx, {7: RigidTransform(p).GetAsMatrix4()})
+    cap = capture(st, ctx)
+    intr = cap.intrinsics
+    # box top at the image centre: depth 0.80 - 0.05 (no simulation: exactly at its pose)
+    u, v = np.round(intr.project((np.linalg.inv(cap.X_WC) @ np.r_[p + [0, 0, 0.025], 1])[:3]))
+    assert cap.depth_m[int(v), int(u)] == pytest.approx(0.75, abs=0.002)
+    assert cap.label[int(v), int(u)] == 7
+    # a table pixel: the table plane z = 0 is 0.80 m along the optical axis everywhere
+    assert cap.depth_m[20, 20] == pytest.approx(0.80, abs=0.002)
+    assert cap.label[20, 20] == 0
+    # the X_WC convention: pixel -> world through intrinsics lands on the table plane
+    p_C = intr.backproject(np.array([20.0, 20.0]), cap.depth_m[20, 20])
+    p_W = cap.X_WC[:3, :3] @ p_C + cap.X_WC[:3, 3]
+    assert p_W[2] == pytest.approx(0.0, abs=0.002)
+    assert cap.rgb.dtype == np.uint8 and cap.rgb.shape == (480, 640, 3)
+
+
+def test_home_pose_keeps_arm_out_of_view(robot_station):
+    ctx = robot_station.diagram.CreateDefaultContext()
+    label_raw = robot_station.diagram.GetOutputPort("camera.label_image").Eval(ctx).data
+    robot_bodies = {int(b) for inst in (robot_station.iiwa, robot_station.wsg)
+                    for b in robot_station.plant.GetBodyIndices(inst)}
+    assert not (set(np.unique(label_raw).tolist()) & robot_bodies)
+
+
+def test_same_seed_same_scene():
+    cfg = StationConfig(include_robot=False, settle_max_time_s=0.5)
+    st = build_station(cfg, objects=_boxes(4))
+    a = new_scene(st, seed=5)
+    b = new_scene(st, seed=5)
+    c = sample_placement(st, seed=6)
+    pa, pb = capture(st, a.context).object_poses, capture(st, b.context).object_poses
+    for k in pa:
+        np.testing.assert_allclose(pa[k], pb[k], atol=1e-9)
+    assert any(np.abs(a.initial_poses[k] - c[k]).max() > 1e-3 for k in c)
+    # non-overlapping initial footprints inside the workspace
+    xy = np.array([X[:3, 3][:2] for X in a.initial_poses.values()])
+    assert np.all(np.abs(xy - np.asarray(cfg.workspace_center)) <= cfg.workspace_size_m / 2)
+    assert a.report.settled and not a.report.off_table
+
+
+def test_bad_config_field_is_named(tmp_path):
+    p = tmp_path / "station.yaml"
+    p.write_text("time_step_s: 0.002\ncamera_positon: [0, 0, 1]\n")
+    with pytest.raises(ValueError, match="camera_positon"):
+        StationConfig.from_yaml(p)
+    p.write_text("intrinsics: {width: 320, height: 240, fx: 300, fy: 300, cx: 159.5, cy: 119.5, k1: 0}\n")
+    with pytest.raises(ValueError, match="k1"):
+        StationConfig.from_yaml(p)
+    p.write_text("contact_model: magic\n")
+    with pytest.raises(ValueError, match="contact_model"):
+        StationConfig.from_yaml(p)
+    p.write_text("count: 3\nintrinsics: {width: 320, height: 240, fx: 300, fy: 300, cx: 159.5, cy: 119.5}\n")
+    cfg = StationConfig.from_yaml(p)
+    assert cfg.count == 3 and cfg.intrinsics.width == 320
+
+
+def test_render_only_station_has_no_robot_ports():
+    st = build_station(StationConfig(include_robot=False), objects=[])
+    assert not st.diagram.HasInputPort("iiwa.position")
+    assert st.diagram.HasOutputPort("camera.depth_image")
