@@ -219,7 +219,53 @@ def _apply(m: trimesh.Trimesh, T) -> trimesh.Trimesh:
     return m
 
 
-def _finish(name, object_id, parts, mass_kg, rgba, source, notes=(), visual=None):
+def _clip_convex(piece: trimesh.Trimesh, axis: int, value: float, keep_below: bool):
+    """The part of a convex piece on one side of the plane x[axis] = value (None if empty)."""
+    v = np.asarray(piece.vertices)
+    s = (v[:, axis] - value) * (1.0 if keep_below else -1.0)      # <= 0: kept
+    pts = [v[s <= 0]]
+    e = np.asarray(piece.edges_unique)
+    a, b = s[e[:, 0]], s[e[:, 1]]
+    cross = (a * b) < 0
+    if np.any(cross):
+        t = (a[cross] / (a[cross] - b[cross]))[:, None]
+        pts.append(v[e[cross, 0]] + t * (v[e[cross, 1]] - v[e[cross, 0]]))
+    pts = np.vstack(pts)
+    if len(pts) < 4 or np.ptp(pts, axis=0).min() < 1e-6:
+        return None
+    try:
+        h = _hull(pts)
+    except Exception:                                               # degenerate (flat) set
+        return None
+    return h if h.volume > 1e-10 else None
+
+
+def split_convex_pieces(pieces, max_extent: float = 0.04):
+    """Cut convex pieces longer than `max_extent` (axis-aligned, in O) into halves, recursively.
+
+    The union is unchanged; the point is contact: with point contact Drake gives one contact point
+    per pair of geometries, so one big flat piece on a flat table rocks and rolls, while several
+    smaller pieces give several points (a stable support)."""
+    out = []
+    todo = list(pieces)
+    while todo:
+        p = todo.pop()
+        ext = np.asarray(p.extents)
+        ax = int(np.argmax(ext))
+        if ext[ax] <= max_extent:
+            out.append(p)
+            continue
+        mid = float(np.mean(p.bounds[:, ax]))
+        halves = [_clip_convex(p, ax, mid, True), _clip_convex(p, ax, mid, False)]
+        halves = [h for h in halves if h is not None]
+        if len(halves) < 2:
+            out.append(p)
+        else:
+            todo += halves
+    return out[::-1]
+
+
+def _finish(name, object_id, parts, mass_kg, rgba, source, notes=(), visual=None, split=True):
     """Union the parts, move O to the centre of mass, and build the spec."""
     vis = visual if visual is not None else _union(parts)
     if not vis.is_watertight:
@@ -229,6 +275,8 @@ def _finish(name, object_id, parts, mass_kg, rgba, source, notes=(), visual=None
     T[:3, 3] = -com
     vis = _apply(vis, T)
     pieces = [_apply(p, T) for p in parts]
+    if split:
+        pieces = split_convex_pieces(pieces)
     return ObjectSpec(name=name, object_id=int(object_id), visual_mesh=vis,
                       collision_pieces=pieces, mass_kg=float(mass_kg),
                       rgba=tuple(float(c) for c in rgba), source=source, notes=tuple(notes))
@@ -303,12 +351,12 @@ def _screwdriver():
     # Hexagonal handle (flat face down), collar, steel shaft, flat tip. Axis along x.
     rh = 0.0155
     hz = rh * np.cos(np.pi / 6)                          # apothem: flat face at z = 0
-    parts = [_cylinder_x(rh, -0.105, -0.015, n=6, z=hz, phase=np.pi / 6)]
+    parts = [_cylinder_x(rh, -0.105, -0.015, n=6, z=hz, phase=0.0)]
     # rounded butt end and tapered collar (frustum) on the same axis
-    yz_b = _circle(rh * 0.8, 6, np.pi / 6)
-    parts.append(_hull([[x, a, hz + b] for a, b in _circle(rh, 6, np.pi / 6) for x in (-0.105,)]
+    yz_b = _circle(rh * 0.8, 6)
+    parts.append(_hull([[x, a, hz + b] for a, b in _circle(rh, 6) for x in (-0.105,)]
                        + [[-0.115, a, hz + b] for a, b in yz_b]))
-    parts.append(_hull([[-0.015, a, hz + b] for a, b in _circle(rh, 6, np.pi / 6)]
+    parts.append(_hull([[-0.015, a, hz + b] for a, b in _circle(rh, 6)]
                        + [[0.0, a, hz + b] for a, b in _circle(0.007, 12)]))
     parts.append(_cylinder_x(0.0035, -0.002, 0.095, n=12, z=hz))
     parts.append(_hull([[0.095, a, hz + b] for a, b in _circle(0.0035, 12)]
@@ -444,7 +492,7 @@ def household_object(name: str) -> ObjectSpec:
         i = HOUSEHOLD_NAMES.index(short)
         _, builder, mass, rgba, _ = _HOUSEHOLD[i]
         _household_cache[short] = _finish(f"household/{short}", HOUSEHOLD_ID_BASE + i, builder(),
-                                          mass, rgba, "household")
+                                          mass, rgba, "household", split=short != "ball")
     return _household_cache[short]
 
 

@@ -66,6 +66,14 @@ def test_household_object_valid(household, name):
         assert p.is_convex and p.volume > 0
 
 
+@pytest.mark.parametrize("name", HOUSEHOLD_NAMES)
+def test_household_normals_point_outward(household, name):
+    m = household[name].visual_mesh
+    pts, fi = trimesh.sample.sample_surface(m, 200, seed=2)
+    outside = ~m.contains(pts + 0.0015 * m.face_normals[fi])
+    assert outside.mean() > 0.93                         # thin crevices (temples, blades) aside
+
+
 @pytest.mark.parametrize("name", [n for n in HOUSEHOLD_NAMES if n != "ball"])
 def test_household_object_rests_stably(household, name):
     """The centre of mass projects inside the support polygon (the points touching the table)."""
