@@ -210,6 +210,7 @@ class _Scene:
         self.normals = np.concatenate(nrm) if nrm else np.zeros((0, 3))
         self.owner = np.concatenate(own) if own else np.zeros(0, dtype=int)
         self.cos_mu = math.cos(math.atan(params.mu))
+        self._local: dict = {}
         g = gripper
         self.reach_m = math.hypot(g.palm_size_m[0] / 2, g.palm_size_m[1] / 2) + 0.02
 
@@ -228,12 +229,20 @@ class _Scene:
                                  + [_box_corners(*palm_box_G(g))])
         if np.min(corners @ R.T[:, 2] + o[2]) < self.table_z + p.tip_clearance_m - 1e-9:
             return TABLE, info
-        near = np.linalg.norm(self.points[:, :2] - o[:2], axis=1) < self.reach_m + pre_open / 2
-        P = (self.points[near] - o) @ R
-        own = self.owner[near]
-        N = self.normals[near] @ R
+        pts, nrm, owner = self.local(k)
         infl = 0.5 * p.sample_spacing_m
         hw = g.finger_width_m / 2
+        px, py, _ = g.palm_size_m
+        if R[2, 2] < -0.999:
+            # top-down (z_G = -z_W): the swept columns are vertical, only points inside the
+            # gripper's xy footprint can matter
+            r = math.hypot(max(px / 2, pre_open / 2 + g.finger_thickness_m), max(py / 2, hw)) + 2 * infl
+            dxy = pts[:, :2] - o[:2]
+            near = np.flatnonzero(np.einsum("ij,ij->i", dxy, dxy) < r * r)
+        else:
+            near = np.arange(len(pts))
+        P = (pts[near] - o) @ R
+        own = owner[near]
         x, y, z = P[:, 0], P[:, 1], P[:, 2]
         # descent swept volumes: finger boxes and palm, extended backwards along -z_G
         h = pre_open / 2
@@ -241,7 +250,6 @@ class _Scene:
         above_tip = z < g.tip_depth_m + infl
         fingers = in_y & above_tip & (((x > h - infl) & (x < h + g.finger_thickness_m + infl))
                                       | ((x < -h + infl) & (x > -h - g.finger_thickness_m - infl)))
-        px, py, _ = g.palm_size_m
         palm = (np.abs(x) < px / 2 + infl) & (np.abs(y) < py / 2 + infl) & (z < g.palm_face_z_m + infl)
         if np.any(fingers | palm):
             return COLLISION, info
@@ -259,7 +267,7 @@ class _Scene:
             return TOO_THIN, info
         if width + 2 * p.approach_margin_m > g.max_opening_m + 1e-9:
             return TOO_WIDE, info
-        Nm = N[mine]
+        Nm = nrm[near][mine] @ R
         nr = Nm[xm > xr - p.patch_tolerance_m].mean(axis=0)
         nl = Nm[xm < xl + p.patch_tolerance_m].mean(axis=0)
         cr = float(nr[0] / max(np.linalg.norm(nr), 1e-12))
@@ -273,6 +281,29 @@ class _Scene:
         arm = abs(com_G[1])
         info["quality"] = float((0.3 + 0.7 * align) * math.exp(-arm / 0.04))
         return OK, info
+
+    def local(self, k: int):
+        """Scene points that can matter for grasps on object k (cached)."""
+        if k not in self._local:
+            own = self.owner == k
+            c = self.points[own, :2].mean(axis=0)
+            r = float(np.sqrt(((self.points[own, :2] - c) ** 2).sum(axis=1).max()))
+            reach = r + self.reach_m + self.gripper.max_opening_m / 2 + 0.01
+            m = ((self.points[:, :2] - c) ** 2).sum(axis=1) < reach ** 2
+            self._local[k] = (self.points[m], self.normals[m], self.owner[m])
+        return self._local[k]
+
+    def band_extent(self, k: int, X_WG: np.ndarray) -> tuple[float, float] | None:
+        """(min, max) x_G of object k's points in the finger band within the stroke, or None."""
+        g = self.gripper
+        R, o = X_WG[:3, :3], X_WG[:3, 3]
+        sel = self.owner == k
+        P = (self.points[sel] - o) @ R
+        m = ((np.abs(P[:, 1]) < g.finger_width_m / 2) & (P[:, 2] > g.palm_face_z_m)
+             & (P[:, 2] < g.tip_depth_m) & (np.abs(P[:, 0]) < g.max_opening_m))
+        if not np.any(m):
+            return None
+        return float(P[m, 0].min()), float(P[m, 0].max())
 
     # -- proposals -----------------------------------------------------------------------------
     def propose(self, k: int, rng: np.random.Generator):
@@ -294,7 +325,8 @@ class _Scene:
         d = np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], np.zeros(len(d))])
         mesh = self.meshes[k]
         origins = pts + 1e-4 * d
-        loc, ray_i, _ = mesh.ray.intersects_location(origins, d, multiple_hits=False)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            loc, ray_i, _ = mesh.ray.intersects_location(origins, d, multiple_hits=False)
         hit = np.full(len(d), np.nan)
         if len(ray_i):
             hit[ray_i] = np.einsum("ij,ij->i", loc - pts[ray_i], d[ray_i])
@@ -423,6 +455,16 @@ def label_objects(objects, intrinsics: CameraIntrinsics, X_WC: np.ndarray,
                 failed.append((TOO_WIDE, X, w_ray, pre))
                 continue
             reason, info = scene.evaluate(k, X, pre)
+            if reason == COLLISION:
+                # the object may widen away from the ray's height: open to its full extent in the
+                # finger band (if that fits the stroke) and try again
+                wide = scene.band_extent(k, X)
+                if wide is not None and wide[1] - wide[0] + 2 * params.approach_margin_m <= gripper.max_opening_m:
+                    X2 = _shift_G(X, [(wide[0] + wide[1]) / 2, 0, 0])
+                    pre2 = wide[1] - wide[0] + 2 * params.approach_margin_m
+                    r2, info2 = scene.evaluate(k, X2, pre2)
+                    if r2 == OK:
+                        X, pre, reason, info = X2, pre2, r2, info2
             if reason == OK:
                 # recentre on the contacts and re-check with the final pre-grasp opening
                 Xc = _shift_G(X, [(info["xl"] + info["xr"]) / 2, 0, 0])
