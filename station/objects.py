@@ -769,7 +769,10 @@ def load_user_meshes(paths, scale: float = 1.0, density_kg_m3: float = 600.0,
                           f"wrong units? (use the scale option)", RuntimeWarning)
         m.apply_translation(-com)
         pieces, method, dt = convex_decomposition_cached(m, cache_dir=cache_dir, label=str(path))
-        notes.append(f"collision: {method}, {len(pieces)} pieces, {dt:.2f} s")
+        n_raw = len(pieces)
+        pieces = split_convex_pieces(pieces)
+        notes.append(f"collision: {method}, {n_raw} pieces ({len(pieces)} after splitting), "
+                     f"{dt:.2f} s")
         stem = "".join(c if (c.isalnum() or c in "-_") else "_" for c in path.stem) or "mesh"
         specs.append(ObjectSpec(name=f"user/{stem}", object_id=USER_ID_BASE + i, visual_mesh=m,
                                 collision_pieces=pieces, mass_kg=density_kg_m3 * volume,

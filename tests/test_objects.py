@@ -254,3 +254,38 @@ def test_add_object_to_plant(household, tmp_path):
         assert np.all(np.linalg.eigvalsh(I) > 0)
     # the files are cached by content: one folder per distinct spec
     assert len(list((tmp_path / "sdf").iterdir())) == 3
+
+
+def test_household_objects_settle_on_a_table(household, tmp_path):
+    """Dropped 5 mm above a table (point contact, SAP, 1 ms), each object comes to rest upright."""
+    from pydrake.geometry import Box
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction,
+                                         MultibodyPlantConfig)
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    b = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.001,
+                                                      discrete_contact_approximation="sap"), b)
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.05]),
+                                    Box(2, 2, 0.1), "table", CoulombFriction(0.8, 0.6))
+    parser = Parser(plant)
+    specs = list(household.values())
+    insts = [add_object_to_plant(plant, parser, s, f"o{i}", cache_dir=tmp_path)
+             for i, s in enumerate(specs)]
+    plant.Finalize()
+    sim = Simulator(b.Build())
+    pc = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    bodies = [plant.get_body(plant.GetBodyIndices(i)[0]) for i in insts]
+    for i, (s, body) in enumerate(zip(specs, bodies)):
+        xy = [(i % 5) * 0.3 - 0.6, (i // 5) * 0.3 - 0.15]
+        plant.SetFreeBodyPose(pc, body, RigidTransform(RollPitchYaw(0, 0, 0.7 * i),
+                                                       [*xy, -s.bottom_z + 0.005]))
+    sim.AdvanceTo(1.0)
+    for s, body in zip(specs, bodies):
+        X = plant.EvalBodyPoseInWorld(pc, body)
+        tilt = np.degrees(np.arccos(np.clip(X.rotation().matrix()[2, 2], -1, 1)))
+        assert tilt < 5.0, (s.name, tilt)
+        assert abs(X.translation()[2] - (-s.bottom_z)) < 0.002, s.name
+        assert np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(pc, body).translational()) < 0.02
