@@ -435,10 +435,19 @@ def label_objects(objects, intrinsics: CameraIntrinsics, X_WC: np.ndarray,
     """Antipodal ground-truth grasps for ``objects`` = [(spec, X_WO 4x4), ...] seen by a camera.
 
     ``spec`` needs ``visual_mesh`` (trimesh in the object frame), ``object_id`` and ``name``.
+    The 3-D labels depend only on the scene; :func:`project_labels` turns them into image
+    rectangles for any camera (the dataset labels a settled scene once and projects it per view).
     """
     params = params or LabellerParams()
+    labels = label_objects_3d(objects, gripper, rng, table_z, params)
+    return project_labels(labels, intrinsics, X_WC, gripper, params)
+
+
+def label_objects_3d(objects, gripper: GripperGeometry = WSG50, rng: np.random.Generator | None = None,
+                     table_z: float = 0.0, params: LabellerParams | None = None) -> SceneLabels:
+    """The 3-D part of :func:`label_objects`: grasps and failing grasps, no image rectangles."""
+    params = params or LabellerParams()
     rng = rng if rng is not None else np.random.default_rng(0)
-    X_WC = np.asarray(X_WC, dtype=float)
     objects = list(objects)
     scene = _Scene(objects, gripper, table_z, params, rng)
     out = []
@@ -478,18 +487,9 @@ def label_objects(objects, intrinsics: CameraIntrinsics, X_WC: np.ndarray,
             width = info.get("width", w_ray)
             failed.append((reason, X, width, pre))
         kept = _nms(good, params.nms_distance_m, params.nms_angle_deg, params.max_grasps_per_object)
-        for q, X, w, pre in kept:
-            g2 = project_grasp(X, w + 2 * params.draw_margin_m, intrinsics, X_WC, gripper,
-                               1.0, oid, params.min_rect_px)
-            if g2 is None:
-                continue
-            ol.grasps.append(Grasp3D(X, w, pre, oid, q))
-            ol.positives.append(g2)
-        out.append((ol, kept, failed))
+        ol.grasps = [Grasp3D(X, w, pre, oid, q) for q, X, w, pre in kept]
 
-    # negatives: provably failing rectangles near each object
-    all_pos = [g for ol, _, _ in out for g in ol.positives]
-    for k, (ol, kept, failed) in enumerate(out):
+        # negatives: provably failing grasps near the object
         cands: list[tuple[str, np.ndarray, float, float]] = []
         for q, X, w, pre in kept:
             # wrong angle: the same rectangle turned 45..90 degrees
@@ -502,27 +502,52 @@ def label_objects(objects, intrinsics: CameraIntrinsics, X_WC: np.ndarray,
         cands += [failed[i] for i in order]
         negs: list[tuple[str, np.ndarray, float, float]] = []
         for reason, X, w, pre in cands:
-            if len(negs) >= params.max_negatives_per_object:
+            if len(negs) >= 2 * params.max_negatives_per_object:
                 break
             if reason in (WRONG_ANGLE, OFF_OBJECT):
-                r2, info = scene.evaluate(k, X, pre)
+                r2, _info = scene.evaluate(k, X, pre)
                 if r2 == OK:
                     continue
                 if reason == OFF_OBJECT and r2 != OFF_OBJECT:
                     reason = r2
             negs.append((reason, X, w, pre))
-        negs = _nms([(0.0, X, w, pre, reason) for reason, X, w, pre in negs],
-                    params.nms_distance_m * 0.5, params.nms_angle_deg * 0.5,
-                    params.max_negatives_per_object)
-        for _, X, w, pre, reason in negs:
-            draw = max(w, params.min_width_m) + 2 * params.draw_margin_m
-            g2 = project_grasp(X, draw, intrinsics, X_WC, gripper, 0.0, ol.object_id,
+        negs5 = _nms([(0.0, X, w, pre, reason) for reason, X, w, pre in negs],
+                     params.nms_distance_m * 0.5, params.nms_angle_deg * 0.5,
+                     2 * params.max_negatives_per_object)
+        ol.negative_grasps = [Grasp3D(X, w, pre, oid, 0.0, reason) for _, X, w, pre, reason in negs5]
+        out.append(ol)
+    return SceneLabels(out)
+
+
+def project_labels(labels: SceneLabels, intrinsics: CameraIntrinsics, X_WC: np.ndarray,
+                   gripper: GripperGeometry = WSG50, params: LabellerParams | None = None) -> SceneLabels:
+    """Image rectangles of 3-D labels for one camera; grasps not fully in the image are dropped,
+    as are negatives that the paper's metric would count as matching a positive."""
+    params = params or LabellerParams()
+    X_WC = np.asarray(X_WC, dtype=float)
+    out = []
+    for ol in labels.objects:
+        n = ObjectLabels(ol.object_id, ol.name, proposals=ol.proposals, rejections=dict(ol.rejections))
+        for g3 in ol.grasps:
+            g2 = project_grasp(g3.X_WG, g3.opening_m + 2 * params.draw_margin_m, intrinsics, X_WC,
+                               gripper, 1.0, ol.object_id, params.min_rect_px)
+            if g2 is not None:
+                n.grasps.append(g3)
+                n.positives.append(g2)
+        out.append(n)
+    all_pos = [g for n in out for g in n.positives]
+    for ol, n in zip(labels.objects, out):
+        for g3 in ol.negative_grasps:
+            if len(n.negatives) >= params.max_negatives_per_object:
+                break
+            draw = max(g3.opening_m, params.min_width_m) + 2 * params.draw_margin_m
+            g2 = project_grasp(g3.X_WG, draw, intrinsics, X_WC, gripper, 0.0, ol.object_id,
                                params.min_rect_px)
             if g2 is None or any(is_correct(g2, t) for t in all_pos):
                 continue
-            ol.negative_grasps.append(Grasp3D(X, w, pre, ol.object_id, 0.0, reason))
-            ol.negatives.append(g2)
-    return SceneLabels([ol for ol, _, _ in out])
+            n.negative_grasps.append(g3)
+            n.negatives.append(g2)
+    return SceneLabels(out)
 
 
 # ---------------------------------------------------------------------------------------------
