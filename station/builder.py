@@ -252,10 +252,29 @@ def _add_objects(plant, parser, objects, config) -> list[tuple[Any, ModelInstanc
         else:
             from station import objects as objects_module  # owned by the objects engineer
 
-            inst = objects_module.add_object_to_plant(plant, parser, spec, instance_name,
-                                                      Path(config.cache_dir))
+            inst = objects_module.add_object_to_plant(
+                plant, parser, spec, instance_name,
+                Path(config.cache_dir) if config.cache_dir else None,
+                hydroelastic_modulus=(config.object_hydroelastic_modulus
+                                      if _hydro_active(config) else None))
         added.append((spec, inst))
     return added
+
+
+def unique_object_ids(objects: list) -> list:
+    """Repeated specs (e.g. one user mesh used several times) get fresh ids: max id so far + 1."""
+    import dataclasses
+
+    used: set[int] = set()
+    out = []
+    top = max((int(o.object_id) for o in objects), default=0)
+    for o in objects:
+        if int(o.object_id) in used:
+            top += 1
+            o = dataclasses.replace(o, object_id=top)
+        used.add(int(o.object_id))
+        out.append(o)
+    return out
 
 
 def _lumped_gripper_controller_plant(config: StationConfig) -> MultibodyPlant:
@@ -287,10 +306,9 @@ def build_station(config: StationConfig | None = None, objects: list | None = No
     if objects is None:
         from station import objects as objects_module
 
-        objects = objects_module.resolve_objects(config.objects, config.count, config.seed)
-    ids = [o.object_id for o in objects]
-    if len(set(ids)) != len(ids):
-        raise ValueError(f"object ids must be unique in a scene: {ids}")
+        objects = objects_module.resolve_objects(config.objects, config.count, config.seed,
+                                                 scale=config.object_scale)
+    objects = unique_object_ids(objects)
 
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(make_plant_config(config), builder)

@@ -64,8 +64,9 @@ class StationConfig:
     workspace_size_m: float = 0.32
     drop_height_m: float = 0.01       # gap between an object's lowest point and the table at drop
     settle_max_time_s: float = 3.0
-    settle_speed_tol: float = 0.005   # m/s (and rad/s x 0.1 m) below which the scene is at rest
-    cache_dir: str = ".cache/objects"
+    settle_speed_tol: float = 0.002   # m/s (and rad/s x 0.1 m) below which the scene is at rest
+    cache_dir: str | None = None      # object SDF/OBJ cache; None = station.objects.cache_root()
+    object_hydroelastic_modulus: float = 2e6   # Pa, compliant objects when contact is hydroelastic
     # --- appearance
     table_rgba: tuple[float, float, float, float] = (0.62, 0.50, 0.38, 1.0)
     background_rgb: tuple[float, float, float] = (0.8, 0.898, 1.0)

@@ -72,28 +72,59 @@ class Capture:
 
 # ---------------------------------------------------------------------- placement
 
+def _hull_2d(points_xy: np.ndarray) -> np.ndarray:
+    from scipy.spatial import ConvexHull
+
+    try:
+        return points_xy[ConvexHull(points_xy).vertices]
+    except Exception:  # noqa: BLE001 - degenerate (flat / tiny) footprints: use the bounding box
+        lo, hi = points_xy.min(0), points_xy.max(0)
+        return np.array([lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]])
+
+
+def _separation(a: np.ndarray, b: np.ndarray) -> float:
+    """Signed separating distance of two convex polygons (>0: apart by at least this; <0: overlap)."""
+    best = -np.inf
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=0) - poly
+        normals = np.column_stack([edges[:, 1], -edges[:, 0]])
+        norms = np.linalg.norm(normals, axis=1)
+        normals = normals[norms > 1e-12] / norms[norms > 1e-12, None]
+        pa, pb = a @ normals.T, b @ normals.T
+        gap = np.maximum(pb.min(0) - pa.max(0), pa.min(0) - pb.max(0))
+        best = max(best, float(gap.max()))
+    return best
+
+
 def sample_placement(station: Station, seed: int, gap_m: float = 0.01,
-                     max_tries: int = 300) -> dict[int, np.ndarray]:
-    """Seeded, non-overlapping initial poses {object_id: X_WO 4x4} (pure: touches no context)."""
+                     max_tries: int = 400) -> dict[int, np.ndarray]:
+    """Seeded, non-overlapping initial poses {object_id: X_WO 4x4} (pure: touches no context).
+
+    Each object keeps its modelled resting orientation with a random yaw; its footprint (convex
+    hull of its points projected on the table) must lie inside the workspace square and be at
+    least ``gap_m`` from every earlier footprint. If no such spot is found in ``max_tries``, the
+    freest spot is used and the object is dropped from above the others (it settles on them)."""
     cfg = station.config
     rng = np.random.default_rng(int(seed))
     cx, cy = cfg.workspace_center
     half = cfg.workspace_size_m / 2
-    placed: list[tuple[np.ndarray, float, float]] = []  # (xy centre of footprint circle, r, top z)
+    placed: list[tuple[np.ndarray, float]] = []  # (footprint polygon in W, top z)
     poses = {}
     for obj in station.objects:
         yaw = rng.uniform(-np.pi, np.pi)
         R = RotationMatrix.MakeZRotation(yaw).matrix()
         pts = obj.points_B @ R.T
-        lo, hi = pts[:, :2].min(0), pts[:, :2].max(0)
-        c_local = (lo + hi) / 2                     # footprint circle centre relative to the body
-        r = float(np.linalg.norm(pts[:, :2] - c_local, axis=1).max())
-        margin = min(r, half)
+        foot = _hull_2d(pts[:, :2])
+        lo, hi = foot.min(0), foot.max(0)
+        # body-origin ranges that keep the footprint inside the square (centre if it cannot fit)
+        xr = (cx - half - lo[0], cx + half - hi[0])
+        yr = (cy - half - lo[1], cy + half - hi[1])
+        xr = xr if xr[0] <= xr[1] else (cx - (lo[0] + hi[0]) / 2,) * 2
+        yr = yr if yr[0] <= yr[1] else (cy - (lo[1] + hi[1]) / 2,) * 2
         best, best_clear = None, -np.inf
         for _ in range(max_tries):
-            c = np.array([rng.uniform(cx - half + margin, cx + half - margin),
-                          rng.uniform(cy - half + margin, cy + half - margin)])
-            clear = min((np.linalg.norm(c - pc) - r - pr for pc, pr, _ in placed), default=np.inf)
+            c = np.array([rng.uniform(*xr), rng.uniform(*yr)])
+            clear = min((_separation(foot + c, other) for other, _ in placed), default=np.inf)
             if clear > best_clear:
                 best, best_clear = c, clear
             if clear >= gap_m:
@@ -101,12 +132,12 @@ def sample_placement(station: Station, seed: int, gap_m: float = 0.01,
         c = best
         z_base = 0.0
         if best_clear < gap_m:                      # crowded: drop it from above the others
-            z_base = max(top for _, _, top in placed) + 0.005
+            z_base = max(top for _, top in placed) + 0.005
         z = z_base - pts[:, 2].min() + cfg.drop_height_m
         X = np.eye(4)
         X[:3, :3] = R
-        X[:3, 3] = [c[0] - c_local[0], c[1] - c_local[1], z]
-        placed.append((c, r, z + pts[:, 2].max()))
+        X[:3, 3] = [c[0], c[1], z]
+        placed.append((foot + c, z + pts[:, 2].max()))
         poses[obj.object_id] = X
     return poses
 
@@ -139,7 +170,7 @@ def object_speeds(station: Station, context) -> np.ndarray:
 
 def settle(station: Station, simulator: Simulator, max_time_s: float | None = None,
            speed_tol: float | None = None, chunk_s: float = 0.05) -> SettleReport:
-    """Simulate until every object is at rest (two consecutive chunks under ``speed_tol``)."""
+    """Simulate until every object is at rest (three consecutive chunks under ``speed_tol``)."""
     cfg = station.config
     max_time_s = cfg.settle_max_time_s if max_time_s is None else max_time_s
     speed_tol = cfg.settle_speed_tol if speed_tol is None else speed_tol
@@ -151,12 +182,12 @@ def settle(station: Station, simulator: Simulator, max_time_s: float | None = No
         sp = object_speeds(station, context)
         speed = float(sp.max()) if len(sp) else 0.0
         calm = calm + 1 if speed < speed_tol else 0
-        if calm >= 2 and context.get_time() - t0 >= 0.2:
+        if calm >= 3 and context.get_time() - t0 >= 0.3:
             break
     pc = station.plant_context(context)
     off = [o.object_id for o in station.objects
            if station.plant.EvalBodyPoseInWorld(pc, o.body).translation()[2] < -0.02]
-    return SettleReport(settled=calm >= 2, sim_time_s=context.get_time() - t0,
+    return SettleReport(settled=calm >= 3, sim_time_s=context.get_time() - t0,
                         wall_s=time.perf_counter() - w0, max_speed=speed, off_table=off)
 
 

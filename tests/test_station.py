@@ -46,10 +46,15 @@ def _ik(station, plant_context, p_WG, q_guess):
     return plant.GetPositions(plant_context, station.iiwa)
 
 
+def _robot_station(contact_model=None):
+    cfg = StationConfig() if contact_model is None else StationConfig(contact_model=contact_model)
+    return build_station(cfg, objects=[BoxSpec("box", 1, (0.04, 0.06, 0.05), 0.15,
+                                               (0.2, 0.4, 0.9, 1.0))])
+
+
 @pytest.fixture(scope="module")
 def robot_station():
-    return build_station(StationConfig(), objects=[BoxSpec("box", 1, (0.04, 0.06, 0.05), 0.15,
-                                                           (0.2, 0.4, 0.9, 1.0))])
+    return _robot_station()
 
 
 def test_ports_exported(robot_station):
@@ -82,8 +87,9 @@ def test_arm_reaches_commanded_joint_positions(robot_station):
     assert np.abs(state[7:]).max() < 0.02
 
 
-def test_gripper_closes_and_holds_box_while_lifting(robot_station):
-    st = robot_station
+@pytest.mark.parametrize("contact_model", ["point", "hydroelastic_with_fallback"])
+def test_gripper_closes_and_holds_box_while_lifting(contact_model):
+    st = _robot_station(contact_model)
     plant = st.plant
     box = st.objects[0]
     p_box = np.array([0.55, 0.0, 0.025])
