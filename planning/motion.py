@@ -125,6 +125,14 @@ class ArmModel:
         return self.plant.CalcJacobianSpatialVelocity(
             self.context, JacobianWrtVariable.kV, self.frame_G, np.zeros(3), self._world, self._world)
 
+    def fk_and_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """X_WG (4x4) and its 6x7 Jacobian at q (one SetPositions)."""
+        self.plant.SetPositions(self.context, q)
+        X = self.frame_G.CalcPoseInWorld(self.context).GetAsMatrix4()
+        J = self.plant.CalcJacobianSpatialVelocity(
+            self.context, JacobianWrtVariable.kV, self.frame_G, np.zeros(3), self._world, self._world)
+        return X, J
+
     def ik(self, X_WG, q_seed=None, position_tol: float = 1e-3,
            rotation_tol: float = math.radians(1.0)) -> np.ndarray | None:
         """Drake InverseKinematics for G at X_WG within joint limits; None when it fails."""
@@ -151,6 +159,22 @@ def pose_error(X_target: RigidTransform, X: RigidTransform) -> np.ndarray:
     R_err = X_target.rotation() @ X.rotation().inverse()
     aa = R_err.ToAngleAxis()
     return np.concatenate([aa.axis() * aa.angle(), X_target.translation() - X.translation()])
+
+
+def pose_error_matrix(X_target: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``pose_error`` on 4x4 matrices (numpy only: the differential IK's inner loop)."""
+    R = X_target[:3, :3] @ X[:3, :3].T
+    c = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    angle = math.acos(c)
+    if angle < 1e-6:
+        w = v
+    elif angle < math.pi - 1e-3:
+        w = v * (angle / math.sin(angle))
+    else:  # near a half turn: let Drake do the careful log map
+        aa = RotationMatrix(R).ToAngleAxis()
+        w = aa.axis() * aa.angle()
+    return np.concatenate([w, X_target[:3, 3] - X[:3, 3]])
 
 
 def _smoothstep(s: float) -> float:
@@ -281,7 +305,6 @@ class MotionPlanner:
                 kp.append(X)
         path = PiecewisePose.MakeLinear(kt, [RigidTransform(X) for X in kp])
         seg_times = np.asarray(kt)
-        v_lim = p.velocity_fraction * arm.v_max
         lo = arm.q_lo + p.joint_margin_rad
         hi = arm.q_hi - p.joint_margin_rad
         q = np.asarray(q_start, dtype=float).copy()
@@ -291,7 +314,7 @@ class MotionPlanner:
         max_vfrac = 0.0
         n_steps = max(int(math.ceil(seg_times[-1] / p.dt_s)), 1)
         dt = seg_times[-1] / n_steps
-        lam = p.damping
+        lam_eye6 = p.damping * np.eye(6)
         constant = [np.allclose(kp[i], kp[i + 1]) for i in range(len(kp) - 1)]
         for k in range(1, n_steps + 1):
             t = k * dt
@@ -303,20 +326,19 @@ class MotionPlanner:
                 out_t.append(t)
                 out_q.append(q.copy())
                 continue
-            X_d = path.GetPose(t0 + s * (t1 - t0))
-            X_d = RigidTransform(X_d.GetAsMatrix4()) if not isinstance(X_d, RigidTransform) else X_d
+            X_d = path.GetPose(t0 + s * (t1 - t0)).GetAsMatrix4()
             # One damped Newton step per knot (the error to the *next* target includes the
             # residual of the last one, so nothing accumulates); three at a keyframe so that
             # keyframes are hit to well under a millimetre.
             at_key = abs(t - t1) < 1e-9 or (k < n_steps and (k + 1) * dt > t1 + 1e-9)
             for _ in range(3 if at_key else 1):
-                J = arm.jacobian(q)
-                e = pose_error(X_d, arm.fk(q))
-                JJt = J @ J.T + lam * np.eye(6)
-                dq = J.T @ np.linalg.solve(JJt, e)
-                # null-space pull towards the nominal posture
-                N = np.eye(7) - J.T @ np.linalg.solve(JJt, J)
-                dq += N @ (p.nullspace_gain * dt * (arm.nominal_q - q))
+                X, J = arm.fk_and_jacobian(q)
+                e = pose_error_matrix(X_d, X)
+                # [x | Y] = (J J^T + lam I)^-1 [e | J]: the DLS step and the null-space projector
+                xy = np.linalg.solve(J @ J.T + lam_eye6, np.column_stack([e, J]))
+                dq = J.T @ xy[:, 0]
+                d_nom = p.nullspace_gain * dt * (arm.nominal_q - q)
+                dq += d_nom - J.T @ (xy[:, 1:] @ d_nom)
                 q = np.clip(q + dq, lo, hi)
             vfrac = float(np.max(np.abs(q - out_q[-1]) / (dt * arm.v_max)))
             max_vfrac = max(max_vfrac, vfrac)

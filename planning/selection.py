@@ -22,7 +22,7 @@ import numpy as np
 
 from perception.camera import CameraIntrinsics
 from perception.grasp import Grasp, rank
-from planning.backprojection import estimate_table_z, height_map
+from planning.backprojection import estimate_table_z
 
 POLICIES = ("top1", "center")
 DEFAULT_TOP_N = 25
@@ -40,23 +40,42 @@ class Blob:
 
 def segment_objects(depth_m: np.ndarray, intrinsics: CameraIntrinsics, X_WC,
                     table_z: float | None = None, min_height_m: float = 0.01,
-                    min_area_px: int = 30) -> tuple[list[Blob], np.ndarray]:
-    """Blobs above the table plane and the label image (0 = table / no depth)."""
+                    min_area_px: int = 30, stride: int = 2) -> tuple[list[Blob], np.ndarray]:
+    """Blobs above the table plane and a full-resolution label image (0 = table / no depth).
+
+    The mask is computed on every ``stride``-th pixel (4x fewer at the default 2: a few ms), and
+    centroids are scaled back to full-resolution pixel coordinates.
+    """
+    from planning.backprojection import as_depth_image, as_pose_matrix
+
+    depth = as_depth_image(depth_m)
+    X_WC = as_pose_matrix(X_WC)
     if table_z is None:
-        table_z = estimate_table_z(depth_m, intrinsics, X_WC)
-    z = height_map(depth_m, intrinsics, X_WC)
-    mask = (np.nan_to_num(z, nan=-np.inf) > table_z + min_height_m).astype(np.uint8)
+        table_z = estimate_table_z(depth, intrinsics, X_WC)
+    h, w = depth.shape
+    sub = depth[::stride, ::stride].astype(float)
+    vv, uu = np.mgrid[0:h:stride, 0:w:stride].astype(float)
+    ray_z = X_WC[2, 0] * (uu - intrinsics.cx) / intrinsics.fx \
+        + X_WC[2, 1] * (vv - intrinsics.cy) / intrinsics.fy + X_WC[2, 2]
+    with np.errstate(invalid="ignore"):
+        z = X_WC[2, 3] + sub * ray_z
+        mask = (np.isfinite(sub) & (sub > 0) & (z > table_z + min_height_m)).astype(np.uint8)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
     blobs: list[Blob] = []
+    z = np.where(mask > 0, z, -np.inf)
     for k in range(1, n):
-        area = int(stats[k, cv2.CC_STAT_AREA])
+        area = int(stats[k, cv2.CC_STAT_AREA]) * stride * stride
         if area < min_area_px:
             labels[labels == k] = 0
             continue
-        top = float(np.nanmax(np.where(labels == k, z, np.nan)))
-        blobs.append(Blob(k, (float(cents[k, 0]), float(cents[k, 1])), area, top))
-    return blobs, labels
+        x0, y0 = stats[k, cv2.CC_STAT_LEFT], stats[k, cv2.CC_STAT_TOP]
+        bw, bh = stats[k, cv2.CC_STAT_WIDTH], stats[k, cv2.CC_STAT_HEIGHT]
+        win = labels[y0:y0 + bh, x0:x0 + bw] == k
+        top = float(z[y0:y0 + bh, x0:x0 + bw][win].max())
+        blobs.append(Blob(k, (float(cents[k, 0]) * stride, float(cents[k, 1]) * stride), area, top))
+    full = np.repeat(np.repeat(labels, stride, axis=0), stride, axis=1)[:h, :w]
+    return blobs, full
 
 
 def _distance_to_centre(g: Grasp, blobs: list[Blob], labels: np.ndarray) -> float:

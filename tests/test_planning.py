@@ -153,7 +153,7 @@ def test_segmentation_and_center_policy():
     centres = sorted(INTR.project((X_CW @ [0.5 * (b[0] + b[1]), 0.5 * (b[2] + b[3]), b[4], 1.0])[:3])
                      .tolist() for b in boxes)
     got = sorted(list(b.centroid_px) for b in blobs)
-    np.testing.assert_allclose(got, centres, atol=1.0)
+    np.testing.assert_allclose(got, centres, atol=2.0)  # the mask is computed at stride 2
     c0 = np.array(centres[0])
     off = Grasp(tuple(c0 + [15.0, 0.0]), 0.0, 40.0, 15.0, score=0.9)
     on = Grasp(tuple(c0 + [1.0, 1.0]), 0.0, 40.0, 15.0, score=0.5)
