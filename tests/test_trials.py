@@ -1,0 +1,63 @@
+"""The pick-trial harness: one short seeded oracle trial, a trial with no grasp, the summary."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from planning.grasp_source import StaticGraspSource, make_source, source_names
+
+
+@pytest.fixture(scope="module")
+def stapler_env():
+    from station.objects import household_object
+    from station.trials import PickEnvironment
+
+    return PickEnvironment(None, [household_object("stapler")])
+
+
+def test_source_registry():
+    assert {"oracle", "detector", "geometric"} <= set(source_names())
+    assert make_source("oracle").name == "oracle"
+    with pytest.raises(ValueError):
+        make_source("nope")
+
+
+@pytest.mark.slow
+def test_seeded_oracle_pick_succeeds(stapler_env):
+    from station.trials import run_trial
+
+    r = run_trial(stapler_env, make_source("oracle"), 0, trial=0, seed=0, policy="top1")
+    assert r.reason == "success", r.message
+    assert r.success and r.detected
+    assert r.lift_height_m >= 0.10
+    assert r.timing["plan_ms"] > 0 and r.timing["sim_s"] > 5.0
+    json.dumps(r.to_dict())  # every field serialises
+
+
+def test_no_grasp_is_a_result_not_an_exception(stapler_env):
+    from station.trials import run_trial
+
+    r = run_trial(stapler_env, StaticGraspSource([]), 0, trial=1, seed=0, source_name="static")
+    assert not r.success and r.reason == "no_grasp"
+
+
+def test_summary_layout():
+    from station.trials import summarize
+
+    def fake(name, policy, ok, det, reason):
+        return {"object_name": name, "policy": policy, "success": ok, "detected": det,
+                "reason": reason, "timing": {"plan_ms": 10.0, "wall_s": 5.0, "sim_s": 6.0,
+                                             "cpu_s": 4.0, "detect_ms": 1.0}}
+
+    rs = [fake("household/ball", "top1", True, True, "success"),
+          fake("household/ball", "top1", False, True, "slipped"),
+          fake("household/mouse", "top1", True, True, "success"),
+          fake("household/mouse", "top1", False, False, "missed")]
+    s = summarize(rs)
+    assert [row["object"] for row in s["table"]] == ["ball", "mouse", "average"]
+    assert s["table"][-1]["top1 physical %"] == 50.0
+    assert s["table"][-1]["top1 detected %"] == 75.0
+    assert s["failures"]["slipped"] == 1 and s["failures"]["missed"] == 1
+    assert abs(s["timing"]["wall_over_sim"] - 5.0 / 6.0) < 1e-12
