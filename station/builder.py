@@ -51,6 +51,7 @@ from pydrake.geometry import (
     Rgba,
     Role,
     SceneGraph,
+    Sphere,
 )
 from pydrake.manipulation import MakeMultibodyStateToWsgStateSystem, SchunkWsgPositionController
 from pydrake.math import RigidTransform, RotationMatrix
@@ -224,6 +225,14 @@ def add_box_object(plant: MultibodyPlant, spec: BoxSpec, instance_name: str,
         AddCompliantHydroelasticProperties(resolution_hint=min(spec.size) / 2,
                                            hydroelastic_modulus=2e6, properties=props)
     plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"{spec.name}_collision", props)
+    if not hydroelastic:
+        # point contact: a box face on a box gives one (jumping) contact point; spheres flush with
+        # the eight corners make it rest still (the usual Drake remedy)
+        r = 0.001
+        for i, corner in enumerate(_box_points(spec.size)):
+            p = corner - np.sign(corner) * r
+            plant.RegisterCollisionGeometry(body, RigidTransform(p), Sphere(r),
+                                            f"{spec.name}_corner_{i}", props)
     return instance
 
 

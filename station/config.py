@@ -2,7 +2,7 @@
 
 Every field has a default that just works: a 640x480 RealSense-like camera 0.8 m above the centre
 of a 0.32 m square workspace at (0.55, 0, 0) on the table, looking straight down (optical axis
--z_W, image "up" = +x_W, away from the robot), hydroelastic (with point fallback) + SAP at a 1 ms step (chosen by
+-z_W, image "up" = +x_W, away from the robot), point contact + SAP at a 2 ms step (chosen by
 measurement, see README "Station"), five household objects, seed 0.
 
 YAML files hold any subset of the fields; ``intrinsics`` is a mapping of CameraIntrinsics fields and
@@ -51,8 +51,8 @@ class StationConfig:
     depth_range_m: tuple[float, float] = (0.10, 2.0)
     camera_rate_hz: float = 10.0      # how often the camera is meant to be read (bench / recorders)
     # --- simulation
-    time_step_s: float = 0.001
-    contact_model: str = "hydroelastic_with_fallback"
+    time_step_s: float = 0.002
+    contact_model: str = "point"
     contact_approximation: str = "sap"
     penetration_allowance_m: float = 0.0002   # sets point-contact stiffness where none is given
     seed: int = 0

@@ -30,7 +30,7 @@ class SettleReport:
     settled: bool
     sim_time_s: float
     wall_s: float
-    max_speed: float                      # m/s (linear + 0.1 m x angular) of the fastest object
+    max_speed: float                      # m/s (pose change over the last chunk) of the fastest object
     off_table: list[int] = field(default_factory=list)  # object ids that fell off
 
 
@@ -159,6 +159,7 @@ def _zero_velocity():
 
 
 def object_speeds(station: Station, context) -> np.ndarray:
+    """Instantaneous speed of each object: |v| + 0.1 m x |w|."""
     plant = station.plant
     pc = station.plant_context(context)
     out = []
@@ -168,19 +169,35 @@ def object_speeds(station: Station, context) -> np.ndarray:
     return np.asarray(out)
 
 
+def _pose_motion(a: dict, b: dict) -> float:
+    """Largest motion between two pose sets: |dp| + 0.1 m x rotation angle (m)."""
+    worst = 0.0
+    for k in a:
+        dp = np.linalg.norm(a[k][:3, 3] - b[k][:3, 3])
+        c = (np.trace(a[k][:3, :3].T @ b[k][:3, :3]) - 1) / 2
+        worst = max(worst, dp + 0.1 * float(np.arccos(np.clip(c, -1, 1))))
+    return worst
+
+
 def settle(station: Station, simulator: Simulator, max_time_s: float | None = None,
            speed_tol: float | None = None, chunk_s: float = 0.05) -> SettleReport:
-    """Simulate until every object is at rest (three consecutive chunks under ``speed_tol``)."""
+    """Simulate until every object is at rest, at most ``max_time_s``.
+
+    At rest = for three consecutive ``chunk_s`` chunks, no object moved faster on average than
+    ``speed_tol`` (pose change per chunk / chunk_s). Averaging over a chunk ignores the sub-mm
+    contact jitter of point contact, which instantaneous velocities would see."""
     cfg = station.config
     max_time_s = cfg.settle_max_time_s if max_time_s is None else max_time_s
     speed_tol = cfg.settle_speed_tol if speed_tol is None else speed_tol
     context = simulator.get_mutable_context()
     t0, w0 = context.get_time(), time.perf_counter()
     calm, speed = 0, 0.0
+    prev = object_poses(station, context)
     while context.get_time() - t0 < max_time_s - 1e-9:
         simulator.AdvanceTo(context.get_time() + chunk_s)
-        sp = object_speeds(station, context)
-        speed = float(sp.max()) if len(sp) else 0.0
+        now = object_poses(station, context)
+        speed = _pose_motion(prev, now) / chunk_s
+        prev = now
         calm = calm + 1 if speed < speed_tol else 0
         if calm >= 3 and context.get_time() - t0 >= 0.3:
             break

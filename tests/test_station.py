@@ -87,7 +87,8 @@ def test_arm_reaches_commanded_joint_positions(robot_station):
     assert np.abs(state[7:]).max() < 0.02
 
 
-@pytest.mark.parametrize("contact_model", ["point", "hydroelastic_with_fallback"])
+@pytest.mark.parametrize("contact_model", ["point", pytest.param("hydroelastic_with_fallback",
+                                                                  marks=pytest.mark.slow)])
 def test_gripper_closes_and_holds_box_while_lifting(contact_model):
     st = _robot_station(contact_model)
     plant = st.plant
