@@ -199,3 +199,36 @@ def test_render_only_station_has_no_robot_ports():
     st = build_station(StationConfig(include_robot=False), objects=[])
     assert not st.diagram.HasInputPort("iiwa.position")
     assert st.diagram.HasOutputPort("camera.depth_image")
+
+
+def test_scene_command_writes_files_and_recording(tmp_path):
+    import json
+
+    import cv2
+
+    from station import scene
+
+    out = tmp_path / "scene"
+    rec = tmp_path / "rec.html"
+    rc = scene.main(["--objects", "household", "--count", "2", "--seed", "1", "--no-robot",
+                     "--out", str(out), "--record", str(rec)])
+    assert rc == 0
+    for name in ("rgb.png", "depth.png", "depth.npy", "label.png", "scene.json", "overview.png"):
+        assert (out / name).is_file(), name
+    meta = json.loads((out / "scene.json").read_text())
+    ids = {o["object_id"] for o in meta["objects"]}
+    assert len(ids) == 2 and meta["intrinsics"]["fx"] == 615.0
+    label = cv2.imread(str(out / "label.png"), cv2.IMREAD_UNCHANGED)
+    assert set(np.unique(label).tolist()) <= ids | {0} and len(np.unique(label)) == 3
+    depth = cv2.imread(str(out / "depth.png"), cv2.IMREAD_UNCHANGED)
+    assert depth.dtype == np.uint16 and abs(int(depth[5, 5]) - 800) <= 2
+    assert "<html" in rec.read_text()[:2000].lower()
+
+
+def test_bad_config_file_in_scene_command(tmp_path, capsys):
+    from station import scene
+
+    p = tmp_path / "c.yaml"
+    p.write_text("tabel_rgba: [1, 0, 0, 1]\n")
+    assert scene.main(["--config", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert "tabel_rgba" in capsys.readouterr().err
