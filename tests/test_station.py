@@ -232,3 +232,24 @@ def test_bad_config_file_in_scene_command(tmp_path, capsys):
     p.write_text("tabel_rgba: [1, 0, 0, 1]\n")
     assert scene.main(["--config", str(p), "--out", str(tmp_path / "o")]) == 2
     assert "tabel_rgba" in capsys.readouterr().err
+
+
+def test_appearance_from_config_changes_the_image():
+    base = StationConfig(include_robot=False)
+    lit = base.replace(table_rgba=(0.2, 0.6, 0.3, 1.0),
+                       lights=[{"direction": (0.3, 0.2, -1.0), "intensity": 0.6}])
+    imgs = []
+    for cfg in (base, lit):
+        st = build_station(cfg, objects=[])
+        imgs.append(capture(st, st.diagram.CreateDefaultContext()).rgb[240, 320].astype(int))
+    assert np.abs(imgs[0] - imgs[1]).max() > 30
+    assert imgs[1][1] > imgs[1][0]  # green table
+
+
+def test_missing_mesh_error_names_the_file(tmp_path, capsys):
+    from station import scene
+
+    missing = tmp_path / "no_such_mug.obj"
+    assert scene.main(["--objects", str(missing), "--count", "1", "--no-robot",
+                       "--out", str(tmp_path / "o")]) == 2
+    assert "no_such_mug.obj" in capsys.readouterr().err
