@@ -12,7 +12,11 @@ jaw across it) are split into "object" (more than ``min_object_height_m`` above 
 "table"; the surface height is the median of the object heights (edges, holes and speckle do not
 move a median), falling back to the table when the rectangle centre sees no object. The pad centre
 (the grasp-frame origin) is placed ``grasp_depth_m`` below that surface, but never so low that the
-finger tips come within ``tip_clearance_m`` of the table.
+finger tips come within ``tip_clearance_m`` of the table. Optionally (``thin_extent_m`` > 0, off by
+default: on the bowl's rim it made things worse in simulation) thin parts (the object's extent
+along the closing axis, scanned in the depth image, below ``thin_extent_m``) are grasped
+``thin_grasp_depth_m`` below their top (the 90th percentile of the region's heights), since
+a wall may slope below its edge and slip out of parallel pads (a bowl's rim).
 
 Opening: the rectangle's opening back-projected onto the surface plane, widened by
 ``opening_margin_frac`` and ``opening_margin_m``, and at least the object's own extent along the
@@ -44,6 +48,8 @@ class BackprojectionParams:
     min_object_height_m: float = 0.008  # above the table = object
     grasp_depth_m: float = 0.025       # pad centre below the object's top surface
     max_grasp_fraction: float = 0.6    # ... but at most this fraction of the object's height
+    thin_extent_m: float = 0.0         # narrower than this along the closing axis = a thin part
+    thin_grasp_depth_m: float = 0.008  # ... grasped this far below its top
     tip_clearance_m: float = 0.008     # finger tips stay this far above the table
     opening_margin_frac: float = 0.10
     opening_margin_m: float = 0.010
@@ -281,10 +287,16 @@ def backproject_grasp(grasp: Grasp, depth_m: np.ndarray, intrinsics: CameraIntri
         opening = max(opening, extent + 2.0 * p.finger_clearance_m)
     opening = float(np.clip(opening, gripper.min_opening_m, gripper.max_opening_m))
 
-    # Grasp height: pad centre below the surface, tips clear of the table.
-    depth_into = min(p.grasp_depth_m, p.max_grasp_fraction * height) if on_object else 0.0
+    # Grasp height: pad centre below the surface, tips clear of the table. A thin part (a wall,
+    # a rim, a handle: narrow along the closing axis) may be sloped below its top edge, where
+    # parallel pads would squeeze it out: grasp it just under its top instead.
     z_min = table_z + gripper.tip_depth_m + p.tip_clearance_m
-    z_G = max(surface_z - depth_into, z_min)
+    if on_object and extent is not None and extent < p.thin_extent_m:
+        top_z = float(np.percentile(obj, 90))
+        z_G = max(top_z - p.thin_grasp_depth_m, z_min)
+    else:
+        depth_into = min(p.grasp_depth_m, p.max_grasp_fraction * height) if on_object else 0.0
+        z_G = max(surface_z - depth_into, z_min)
 
     X_WG = np.eye(4)
     X_WG[:3, :3] = R_WG

@@ -196,6 +196,7 @@ class PickPlan:
     plan_ms: float = 0.0
     flipped: bool = False
     max_velocity_fraction: float = 0.0  # highest joint speed / its limit along the plan
+    grasp_pose: GraspPose | None = None
 
     @property
     def duration_s(self) -> float:
@@ -385,7 +386,7 @@ class MotionPlanner:
         return PickPlan(t_out, q_out, kt, float(gp.opening_m), p.grip_width_m, gp.X_WG.copy(),
                         poses[names.index("lifted")].copy(),
                         plan_ms=1000.0 * (time.perf_counter() - t_start), flipped=flipped,
-                        max_velocity_fraction=vfrac)
+                        max_velocity_fraction=vfrac, grasp_pose=gp)
 
 
 @dataclass

@@ -81,7 +81,8 @@ class PickEnvironment:
     Reused across trials: every trial starts from a fresh default context.
     """
 
-    def __init__(self, config=None, objects=None, meshcat=None, motion_params=None):
+    def __init__(self, config=None, objects=None, meshcat=None, motion_params=None,
+                 backprojection_params=None):
         from pydrake.systems.framework import DiagramBuilder
         from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
         from pydrake.trajectories import PiecewisePolynomial
@@ -108,6 +109,9 @@ class PickEnvironment:
         b.Connect(force.get_output_port(), sd.GetInputPort("wsg.force_limit"))
         self.diagram = b.Build()
         self.planner = MotionPlanner(ArmModel(nominal_q=self.home_q), motion_params or MotionParams())
+        from planning.backprojection import BackprojectionParams
+
+        self.backprojection_params = backprojection_params or BackprojectionParams()
         self.meshcat = meshcat
         self.build_s = time.perf_counter() - t0
 
@@ -218,7 +222,8 @@ def run_trial(env: PickEnvironment, source, obj_index: int, trial: int, seed: in
                                    X_WC=cap.X_WC, table_z=TABLE_Z)
 
         def lazy(g):
-            return lambda: backproject_grasp(g, cap.depth_m, cap.intrinsics, cap.X_WC, TABLE_Z)
+            return lambda: backproject_grasp(g, cap.depth_m, cap.intrinsics, cap.X_WC, TABLE_Z,
+                                             params=env.backprojection_params)
 
         plan, index, attempts = plan_first_reachable(
             env.planner, [(g, lazy(g)) for g in ordered], env.home_q)
@@ -233,6 +238,7 @@ def run_trial(env: PickEnvironment, source, obj_index: int, trial: int, seed: in
         res.candidate_index = index
         res.grasp = g.to_dict()
         res.plan = plan.to_dict()
+        res.grasp_pose = plan.grasp_pose.to_dict() if plan.grasp_pose is not None else None
         # the object the executed grasp is on: the label under its centre, else the nearest
         u, v = (int(round(c)) for c in g.center_px)
         oid = int(cap.label[v, u]) if 0 <= v < cap.label.shape[0] and 0 <= u < cap.label.shape[1] else 0
