@@ -51,6 +51,7 @@ NOT_ANTIPODAL = "not_antipodal"    # contact normals outside the friction cone
 TWO_OBJECTS = "two_objects"        # another object lies between the fingers
 WRONG_ANGLE = "wrong_angle"        # a positive turned away from its axis (fails one of the above)
 TOO_THIN = "too_thin"
+TIP_CONTACT = "tip_contact"        # the object would be touched only by the finger tips
 
 
 @dataclass
@@ -61,6 +62,7 @@ class LabellerParams:
     tip_clearance_m: float = 0.005       # finger tips stay this far above the table
     pad_below_top_m: float = 0.005       # pad centre at least this far below the object's top
     min_width_m: float = 0.004
+    min_contact_above_tip_m: float = 0.001  # contact patch centre at least this far above the tips
     sample_spacing_m: float = 0.0022     # surface sample spacing (collision resolution)
     max_samples_per_object: int = 9000
     proposals_per_object: int = 260
@@ -268,8 +270,13 @@ class _Scene:
         if width + 2 * p.approach_margin_m > g.max_opening_m + 1e-9:
             return TOO_WIDE, info
         Nm = nrm[near][mine] @ R
-        nr = Nm[xm > xr - p.patch_tolerance_m].mean(axis=0)
-        nl = Nm[xm < xl + p.patch_tolerance_m].mean(axis=0)
+        zm = z[mine]
+        pr, pl = xm > xr - p.patch_tolerance_m, xm < xl + p.patch_tolerance_m
+        # the contacts must sit on the pads, not at the very finger tips
+        if max(zm[pr].mean(), zm[pl].mean()) > g.tip_depth_m - p.min_contact_above_tip_m:
+            return TIP_CONTACT, info
+        nr = Nm[pr].mean(axis=0)
+        nl = Nm[pl].mean(axis=0)
         cr = float(nr[0] / max(np.linalg.norm(nr), 1e-12))
         cl = float(-nl[0] / max(np.linalg.norm(nl), 1e-12))
         info.update(cos_r=cr, cos_l=cl)
@@ -602,7 +609,8 @@ def _add_object(plant, spec, X_WO, mu: float, name: str):
     return body, RigidTransform(np.asarray(X_WO, dtype=float))
 
 
-def _add_gripper(plant, X_WG, pre_open: float, gripper: GripperGeometry, force_n: float, pad_mu: float):
+def _add_gripper(plant, X_WG, pre_open: float, gripper: GripperGeometry, force_n: float, pad_mu: float,
+                 finger_mass_kg: float = 0.3):
     from pydrake.geometry import Box, ProximityProperties
     from pydrake.math import RigidTransform
     from pydrake.multibody.plant import CoulombFriction
@@ -628,7 +636,7 @@ def _add_gripper(plant, X_WG, pre_open: float, gripper: GripperGeometry, force_n
     lift = plant.AddJoint(PrismaticJoint("lift", F, palm.body_frame(), axis_up))
     for side, sign in (("right", 1.0), ("left", -1.0)):
         f = plant.AddRigidBody(f"finger_{side}", inst,
-                               SpatialInertia(0.05, np.zeros(3), UnitInertia.SolidBox(*fsize)))
+                               SpatialInertia(finger_mass_kg, np.zeros(3), UnitInertia.SolidBox(*fsize)))
         plant.RegisterCollisionGeometry(f, RigidTransform([sign * g.finger_thickness_m / 2, 0, fz]),
                                         Box(*fsize), f"finger_{side}", props)
         j = plant.AddJoint(PrismaticJoint(f"finger_{side}_joint", palm.body_frame(), f.body_frame(),
@@ -644,7 +652,7 @@ def _add_gripper(plant, X_WG, pre_open: float, gripper: GripperGeometry, force_n
 
 
 def simulate_grasp(objects, grasp: Grasp3D, table_z: float = 0.0, gripper: GripperGeometry = WSG50,
-                   force_n: float = 40.0, lift_m: float = 0.15, time_step_s: float = 0.002,
+                   force_n: float = 40.0, lift_m: float = 0.15, time_step_s: float = 0.001,
                    object_mu: float = 0.5, pad_mu: float = 1.0, approach_m: float = 0.10,
                    meshcat=None) -> TrialResult:
     """Descend a free-floating WSG along z_G onto ``grasp`` (fingers at its pre-grasp opening),

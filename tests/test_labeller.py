@@ -1,0 +1,139 @@
+"""Antipodal labeller on known geometry, and the free-floating-gripper check that labels are real."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+
+from perception.camera import CameraIntrinsics
+from perception.grasp import is_correct
+from planning.gripper import WSG50
+from station import labeller as L
+
+INTR = CameraIntrinsics()
+CAM_H = 0.7
+
+
+def _camera() -> np.ndarray:
+    X = np.eye(4)
+    X[:3, :3] = np.diag([1.0, -1.0, -1.0])   # looking straight down, image x = +x_W, y = -y_W
+    X[:3, 3] = [0, 0, CAM_H]
+    return X
+
+
+def _box(size, oid=1, xy=(0.0, 0.0), yaw=0.0):
+    spec = SimpleNamespace(name=f"box{oid}", object_id=oid, visual_mesh=trimesh.creation.box(size), mass_kg=0.2)
+    X = np.eye(4)
+    c, s = math.cos(yaw), math.sin(yaw)
+    X[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    X[:3, 3] = [xy[0], xy[1], size[2] / 2]
+    return spec, X
+
+
+@pytest.fixture(scope="module")
+def box_labels():
+    spec, X = _box((0.12, 0.05, 0.04))
+    return spec, X, L.label_objects([(spec, X)], INTR, _camera(), rng=np.random.default_rng(0))
+
+
+def test_box_grasps_cross_the_short_side(box_labels):
+    _, _, labels = box_labels
+    grasps = labels.objects[0].grasps
+    assert len(grasps) >= 8
+    for g in grasps:
+        x_G, z_G = g.X_WG[:3, 0], g.X_WG[:3, 2]
+        assert abs(x_G[0]) < math.sin(math.radians(15))       # closing along y_W: the 5 cm side
+        assert z_G[2] < -0.99                                  # top-down approach
+        assert g.opening_m == pytest.approx(0.05, abs=0.003)
+        assert g.pregrasp_opening_m <= WSG50.max_opening_m
+        assert 0 < g.quality <= 1
+
+
+def test_box_grasps_spread_and_clear_the_table(box_labels):
+    _, _, labels = box_labels
+    centres = np.array([g.X_WG[:3, 3] for g in labels.objects[0].grasps])
+    assert np.ptp(centres[:, 0]) > 0.04                        # spread along the box, not one grasp
+    for g in labels.objects[0].grasps:
+        for lo, hi in L.finger_boxes_G(g.pregrasp_opening_m):
+            corners = L._box_corners(lo, hi) @ g.X_WG[:3, :3].T + g.X_WG[:3, 3]
+            assert corners[:, 2].min() >= 0.005 - 1e-9        # tips >= 5 mm above the table
+        # pads overlap the box (top at 4 cm)
+        assert g.X_WG[2, 3] - WSG50.tip_depth_m < 0.04
+
+
+def test_box_rectangles_in_image_and_sized(box_labels):
+    _, _, labels = box_labels
+    ol = labels.objects[0]
+    assert len(ol.positives) == len(ol.grasps)
+    for g, g3 in zip(ol.positives, ol.grasps):
+        c = g.corners()
+        assert c.min() >= 0 and c[:, 0].max() < INTR.width and c[:, 1].max() < INTR.height
+        depth = CAM_H - g3.X_WG[2, 3]
+        expected = (g3.opening_m + 2 * L.LabellerParams().draw_margin_m) * INTR.fx / depth
+        assert g.opening_px == pytest.approx(expected, rel=0.03)
+        assert g.jaw_px == pytest.approx(WSG50.finger_width_m * INTR.fx / depth, rel=0.03)
+        # closing axis along y_W = image -y: a vertical rectangle (angle near +-90)
+        assert abs(abs(g.angle_deg) - 90) < 15
+        assert g.object_id == 1
+
+
+def test_negatives_fail_and_do_not_match_positives(box_labels):
+    spec, X, labels = box_labels
+    ol = labels.objects[0]
+    assert len(ol.negatives) >= 5
+    reasons = {g.reason for g in ol.negative_grasps}
+    assert reasons & {L.WRONG_ANGLE, L.OFF_OBJECT, L.TOO_WIDE}
+    for n in ol.negatives:
+        assert not any(is_correct(n, p) for p in ol.positives)
+    scene = L._Scene([(spec, X)], WSG50, 0.0, L.LabellerParams(), np.random.default_rng(1))
+    for g in ol.negative_grasps:
+        if g.reason in (L.WRONG_ANGLE, L.OFF_OBJECT):
+            assert scene.evaluate(0, g.X_WG, g.pregrasp_opening_m)[0] != L.OK
+
+
+def test_too_wide_object_has_no_positives():
+    spec, X = _box((0.13, 0.12, 0.04))
+    labels = L.label_objects([(spec, X)], INTR, _camera(), rng=np.random.default_rng(0))
+    assert labels.objects[0].grasps == []
+    assert any(g.reason == L.TOO_WIDE for g in labels.objects[0].negative_grasps)
+
+
+def test_neighbour_blocks_fingers():
+    a = _box((0.10, 0.05, 0.04), 1, (0.0, 0.0))
+    b = _box((0.10, 0.05, 0.06), 2, (0.0, 0.062))      # 1.2 cm gap along y: no room for a finger
+    labels = L.label_objects([a, b], INTR, _camera(), rng=np.random.default_rng(0))
+    ga = labels.objects[0].grasps
+    # any grasp of box 1 across its short side (y) would put a finger in the 12 mm gap: none left
+    assert all(abs(g.X_WG[1, 0]) < 0.5 for g in ga)
+    assert labels.objects[0].rejections.get(L.COLLISION, 0) > 0
+
+
+def test_project_labels_moves_with_the_camera(box_labels):
+    spec, X, _ = box_labels
+    l3 = L.label_objects_3d([(spec, X)], rng=np.random.default_rng(0))
+    cam = _camera()
+    cam2 = cam.copy()
+    cam2[0, 3] += 0.02                                   # camera 2 cm along +x_W: image shifts left
+    p1 = L.project_labels(l3, INTR, cam).positives
+    p2 = L.project_labels(l3, INTR, cam2).positives
+    assert len(p1) == len(p2) > 0
+    dx = np.mean([a.center_px[0] - b.center_px[0] for a, b in zip(p1, p2)])
+    assert dx == pytest.approx(0.02 * INTR.fx / (CAM_H - 0.03), rel=0.2)
+
+
+@pytest.mark.slow
+def test_free_floating_gripper_holds_positives_and_drops_negatives(box_labels):
+    spec, X, labels = box_labels
+    ol = labels.objects[0]
+    for g in ol.grasps[:2]:
+        r = L.simulate_grasp([(spec, X)], g)
+        assert r.held, r
+        assert r.final_opening_m == pytest.approx(0.05, abs=0.006)
+    negs = [g for g in ol.negative_grasps if g.reason in (L.WRONG_ANGLE, L.OFF_OBJECT)][:2]
+    assert negs
+    for g in negs:
+        assert not L.simulate_grasp([(spec, X)], g).held
