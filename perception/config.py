@@ -1,0 +1,148 @@
+"""The one configuration type of the grasp detector, with its presets.
+
+A :class:`DetectorConfig` fully describes a network (input construction, backbone, grasp proposal
+network, second stage) so that a checkpoint can be rebuilt from the config stored inside it.
+
+Presets
+-------
+``default``  The CPU network shipped in ``models/detector/default.pt``. Input: the central 480x480
+             crop of the 640x480 camera image (x 80..560, all rows: the synthetic objects lie there)
+             resized to 320x320, RG-D. A small residual backbone ("resnet_lite": a stride-2 stem
+             (16 ch), BasicBlock stages of 32 / 48 / 96 channels at stride 4 / 8 / 16 and a dilated
+             128-channel stage at stride 16; 1.6 M parameters), the grasp proposal network on that stride-16 map
+             with 3 scales x 3 aspect ratios, RoIAlign 7x7 from the same map, a light conv + 2-layer
+             MLP head, 120 test proposals. Chosen by measurement (see ``grasp-station bench detector``
+             and models/detector/MODEL_CARD.md).
+``paper``    The paper's network (NOTES.md sections 1-2): ResNet-50 (weights=None), proposals on
+             block 3 (layer3: 1024 channels, stride 16), anchors 128/256/512 x ratios 0.5/1/2,
+             RoIAlign 7x7 -> block 4 (layer4) -> global average pool -> cls (R+1) + box heads,
+             608x608 input (the reference resizes its 227 crops to 600; 608 = 600 rounded up to a multiple of 16), 300 test proposals,
+             256 ROIs per image at 25 % foreground. A GPU network: slow on CPU.
+
+Angle classes follow perception/grasp.py: ``R = num_angle_classes`` (19), class 0 = no grasp.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+CONFIG_VERSION = 1
+INPUT_MODES = ("rgd", "rgb", "rgbd")
+BACKBONES = ("resnet_lite", "resnet50_c4")
+DEPTH_NORMS = ("minmax", "fixed")
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    name: str = "default"
+    version: int = CONFIG_VERSION
+
+    # ---- input construction (perception/preprocess.py) -----------------------------------------
+    input_mode: str = "rgd"                 # rgd: blue := depth (paper); rgb; rgbd: 4 channels
+    crop_xywh: tuple[int, int, int, int] | None = (80, 0, 480, 480)  # in camera pixels, None = all
+    input_size: int = 320                   # the crop is resized to input_size x input_size
+    depth_norm: str = "minmax"              # minmax: per image over valid pixels; fixed: range below
+    depth_range_m: tuple[float, float] = (0.5, 1.2)   # near -> 1, far -> 255 for depth_norm=fixed
+    depth_min_span_m: float = 0.10          # minmax never stretches less than this range
+    # per-channel normalisation of the 0..255 network input (R, G, B/depth, [depth])
+    pixel_mean: tuple[float, ...] = (0.485, 0.456, 0.5, 0.5)
+    pixel_std: tuple[float, ...] = (0.229, 0.224, 0.25, 0.25)
+
+    # ---- backbone ------------------------------------------------------------------------------
+    backbone: str = "resnet_lite"
+    backbone_widths: tuple[int, ...] = (16, 32, 48, 96, 128)   # resnet_lite stages (stride 2..16)
+    backbone_blocks: tuple[int, ...] = (0, 1, 2, 2, 1)
+    backbone_checkpoint: str | None = None  # local torchvision checkpoint (resnet50_c4) to init from
+
+    # ---- grasp proposal network (RPN) on the stride-16 map --------------------------------------
+    anchor_sizes: tuple[int, ...] = (24, 48, 96)          # 3 scales (input pixels)
+    aspect_ratios: tuple[float, ...] = (0.25, 0.5, 1.0)   # 3 ratios, height / width of reset boxes
+    rpn_pre_nms_top_n_train: int = 600
+    rpn_post_nms_top_n_train: int = 256
+    rpn_pre_nms_top_n_test: int = 600
+    rpn_post_nms_top_n_test: int = 120
+    rpn_nms_thresh: float = 0.7
+    rpn_fg_iou_thresh: float = 0.7
+    rpn_bg_iou_thresh: float = 0.3
+    rpn_batch_size_per_image: int = 256
+    rpn_positive_fraction: float = 0.5
+
+    # ---- second stage: orientation classes + null class, box regression ------------------------
+    num_angle_classes: int = 19
+    roi_output_size: int = 7
+    roi_sampling_ratio: int = 2
+    head: str = "mlp"                       # mlp (resnet_lite) or c4 (layer4 + avgpool)
+    head_reduce_channels: int = 64          # mlp head: 1x1 conv before flattening the 7x7 ROI
+    head_hidden: int = 256
+    box_fg_iou_thresh: float = 0.5
+    box_bg_iou_thresh: float = 0.5
+    box_batch_size_per_image: int = 128
+    box_positive_fraction: float = 0.25
+    box_score_thresh: float = 0.05          # candidates below this score are dropped
+    box_nms_thresh: float = 0.3             # per-class NMS (paper)
+    detections_per_img: int = 100
+
+    def __post_init__(self) -> None:
+        if self.input_mode not in INPUT_MODES:
+            raise ValueError(f"input_mode must be one of {INPUT_MODES}, got {self.input_mode!r}")
+        if self.backbone not in BACKBONES:
+            raise ValueError(f"backbone must be one of {BACKBONES}, got {self.backbone!r}")
+        if self.depth_norm not in DEPTH_NORMS:
+            raise ValueError(f"depth_norm must be one of {DEPTH_NORMS}, got {self.depth_norm!r}")
+        if len(self.anchor_sizes) != 3 or len(self.aspect_ratios) != 3:
+            raise ValueError("the grasp proposal network uses 3 scales x 3 aspect ratios")
+        if self.num_angle_classes < 2:
+            raise ValueError("num_angle_classes must be >= 2")
+        if self.input_size % 16:
+            raise ValueError(f"input_size must be a multiple of 16, got {self.input_size}")
+
+    # ---- derived -------------------------------------------------------------------------------
+    @property
+    def in_channels(self) -> int:
+        return 4 if self.input_mode == "rgbd" else 3
+
+    @property
+    def num_classes(self) -> int:
+        """Classes of the second stage: R angle classes + class 0 (no grasp)."""
+        return self.num_angle_classes + 1
+
+    def replace(self, **changes) -> "DetectorConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DetectorConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown DetectorConfig fields {sorted(unknown)} (newer checkpoint?)")
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**kw)
+
+
+def _paper() -> DetectorConfig:
+    return DetectorConfig(
+        name="paper", input_mode="rgd", crop_xywh=(80, 0, 480, 480), input_size=608,
+        backbone="resnet50_c4", backbone_widths=(), backbone_blocks=(),
+        anchor_sizes=(128, 256, 512), aspect_ratios=(0.5, 1.0, 2.0),
+        rpn_pre_nms_top_n_train=12000, rpn_post_nms_top_n_train=2000,
+        rpn_pre_nms_top_n_test=6000, rpn_post_nms_top_n_test=300,
+        head="c4", box_batch_size_per_image=256, box_positive_fraction=0.25,
+        box_score_thresh=0.05, detections_per_img=100,
+    )
+
+
+PRESETS: dict[str, DetectorConfig] = {
+    "default": DetectorConfig(),
+    "paper": _paper(),
+}
+
+
+def get_config(preset: str = "default", **overrides) -> DetectorConfig:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
+    cfg = PRESETS[preset]
+    return cfg.replace(**overrides) if overrides else cfg

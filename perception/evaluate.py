@@ -1,0 +1,234 @@
+"""``grasp-station eval``: the paper's metric (NOTES.md section 4) on a held-out split.
+
+* Top-1 accuracy: the highest-scoring grasp of each image (with at least one ground truth) is
+  correct if some ground-truth rectangle has angle difference < 30 deg and Jaccard > J, for
+  J in 0.25 / 0.30 / 0.35 / 0.40 (exact rotated-rectangle IoU, perception/grasp.py).
+* Multi-grasp: miss rate vs false positives per image over a confidence threshold sweep. A
+  detection is a true positive if it matches some ground truth (angle < 30 deg, J > 0.25), else a
+  false positive; miss rate = ground truths matched by no detection at or above the threshold /
+  all ground truths; FPPI = false positives / images (empty scenes included). "Miss rate at 1 FPPI"
+  is the miss rate at the lowest threshold whose FPPI <= 1 (the curve's point nearest 1 FPPI from
+  below). The reference code's coarse sweep [0.1, 0.3, 0.5, 0.7, 0.9] is reported too.
+* Per object: detections are assigned to the object under their centre (label image) or, without
+  one, to the object of the nearest ground truth; per object we report top-1 at J 0.25 and the miss
+  rate at the 1-FPPI threshold.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from perception.grasp import Grasp, angle_difference_deg, jaccard
+from perception.reporting import print_table, write_json
+
+JACCARD_SWEEP = (0.25, 0.30, 0.35, 0.40)
+PAPER_THRESHOLDS = (0.1, 0.3, 0.5, 0.7, 0.9)
+
+
+def match_matrix(preds: Sequence[Grasp], truths: Sequence[Grasp], angle_tol: float = 30.0) -> np.ndarray:
+    """(P, T) Jaccard of pairs whose angle difference < angle_tol (else 0)."""
+    J = np.zeros((len(preds), len(truths)), np.float64)
+    if not len(preds) or not len(truths):
+        return J
+    tc = np.array([t.center_px for t in truths])
+    tr = np.array([math.hypot(t.opening_px, t.jaw_px) / 2 for t in truths])
+    for i, p in enumerate(preds):
+        pr = math.hypot(p.opening_px, p.jaw_px) / 2
+        near = np.hypot(*(tc - np.array(p.center_px)).T) < pr + tr
+        for j in np.where(near)[0]:
+            t = truths[j]
+            if angle_difference_deg(p.angle_deg, t.angle_deg) < angle_tol:
+                J[i, j] = jaccard(p, t)
+    return J
+
+
+class Evaluation:
+    """Accumulates per-image results; :meth:`summary` computes every number."""
+
+    def __init__(self):
+        self.n_images = 0
+        self.top1 = []             # per image with GT: max Jaccard (angle-ok) of the top-1 vs GT
+        self.det_scores, self.det_tp = [], []
+        self.gt_best = []          # per GT: best score of a matching detection (J > 0.25), -1 if none
+        self.obj = defaultdict(lambda: {"images": 0, "top1": [], "gt_best": [], "det_scores": [], "det_tp": []})
+
+    def add(self, preds: Sequence[Grasp], truths: Sequence[Grasp], label: np.ndarray | None = None,
+            object_ids: Sequence[int] = ()) -> None:
+        preds = sorted(preds, key=lambda g: -g.score)
+        self.n_images += 1
+        J = match_matrix(preds, truths)
+        if truths:
+            self.top1.append(float(J[0].max()) if preds else 0.0)
+        tp = (J > 0.25).any(axis=1) if len(truths) else np.zeros(len(preds), bool)
+        self.det_scores += [g.score for g in preds]
+        self.det_tp += tp.tolist()
+        scores = np.array([g.score for g in preds])
+        gt_best = [float(scores[J[:, j] > 0.25].max()) if (J[:, j] > 0.25).any() else -1.0
+                   for j in range(len(truths))]
+        self.gt_best += gt_best
+        # ---- per object
+        t_obj = [t.object_id for t in truths]
+        d_obj = [self._assign(p, truths, label) for p in preds]
+        objs = set(object_ids) | {o for o in t_obj if o is not None}
+        for o in objs:
+            rec = self.obj[o]
+            rec["images"] += 1
+            tj = [j for j, to in enumerate(t_obj) if to == o]
+            di = [i for i, do in enumerate(d_obj) if do == o]
+            if tj:
+                rec["top1"].append(float(J[di[0], tj].max()) if di else 0.0)
+            rec["gt_best"] += [gt_best[j] for j in tj]
+
+    @staticmethod
+    def _assign(p: Grasp, truths: Sequence[Grasp], label: np.ndarray | None):
+        if label is not None:
+            x, y = int(round(p.center_px[0])), int(round(p.center_px[1]))
+            if 0 <= y < label.shape[0] and 0 <= x < label.shape[1] and label[y, x] > 0:
+                return int(label[y, x])
+        if not truths:
+            return None
+        d = [math.hypot(p.center_px[0] - t.center_px[0], p.center_px[1] - t.center_px[1]) for t in truths]
+        return truths[int(np.argmin(d))].object_id
+
+    def curve(self, thresholds: Sequence[float] | None = None) -> list[dict]:
+        scores = np.array(self.det_scores)
+        tp = np.array(self.det_tp, bool)
+        gt_best = np.array(self.gt_best)
+        n_gt = max(len(gt_best), 1)
+        if thresholds is None:
+            qs = np.unique(np.concatenate([np.quantile(scores, np.linspace(0, 1, 200)) if scores.size else [],
+                                           np.linspace(0, 1, 101)]))
+            thresholds = np.sort(qs)[::-1]
+        out = []
+        for t in thresholds:
+            fp = int(((scores >= t) & ~tp).sum())
+            matched = int((gt_best >= t).sum())
+            out.append({"threshold": float(t), "fppi": fp / max(self.n_images, 1),
+                        "miss_rate": 1.0 - matched / n_gt, "false_positives": fp})
+        return out
+
+    @staticmethod
+    def at_fppi(curve: list[dict], target: float = 1.0) -> dict:
+        ok = [c for c in curve if c["fppi"] <= target]
+        if not ok:
+            return {"threshold": None, "fppi": None, "miss_rate": 1.0}
+        return min(ok, key=lambda c: (c["miss_rate"], -c["fppi"]))
+
+    def summary(self) -> dict:
+        top1 = np.array(self.top1)
+        res = {"images": self.n_images, "images_with_grasps": int(top1.size),
+               "ground_truths": len(self.gt_best), "detections": len(self.det_scores)}
+        for j in JACCARD_SWEEP:
+            res[f"top1_j{j:.2f}"] = float((top1 > j).mean()) if top1.size else float("nan")
+        curve = self.curve()
+        best = self.at_fppi(curve, 1.0)
+        res["miss_rate_at_1fppi"] = best["miss_rate"]
+        res["threshold_at_1fppi"] = best["threshold"]
+        res["fppi_curve"] = curve
+        res["paper_sweep"] = self.curve(PAPER_THRESHOLDS)
+        thr = best["threshold"] if best["threshold"] is not None else float("inf")
+        per = []
+        for o, rec in sorted(self.obj.items(), key=lambda kv: (kv[0] is None, kv[0] or 0)):
+            gb = np.array(rec["gt_best"])
+            t1 = np.array(rec["top1"])
+            per.append({"object_id": o, "images": rec["images"], "ground_truths": int(gb.size),
+                        "top1_j0.25": float((t1 > 0.25).mean()) if t1.size else float("nan"),
+                        "miss_rate_at_1fppi_thr": float((gb < thr).mean()) if gb.size else float("nan")})
+        res["per_object"] = per
+        return res
+
+
+def plot_curve(curve: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    pts = sorted((c["fppi"], c["miss_rate"]) for c in curve if c["fppi"] > 0)
+    fig, ax = plt.subplots(figsize=(5, 4))
+    if pts:
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "-", lw=2)
+        ax.set_xscale("log")
+    ax.axvline(1.0, color="grey", ls=":")
+    ax.set_xlabel("false positives per image")
+    ax.set_ylabel("miss rate")
+    ax.set_ylim(0, 1)
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def evaluate(detector, dataset, max_images: int | None = None, progress: bool = True,
+             batch_size: int = 4) -> dict:
+    ev = Evaluation()
+    n = len(dataset) if max_images is None else min(len(dataset), max_images)
+    t0 = time.time()
+    i = 0
+    while i < n:
+        samples = [dataset[k] for k in range(i, min(n, i + batch_size))]
+        preds = detector.detect([s.rgb for s in samples], [s.depth_m for s in samples], nan_as_missing=True)
+        for s, p in zip(samples, preds):
+            ev.add(p, s.grasps, s.label, s.object_ids)
+        i += len(samples)
+        if progress and (i % 50 < batch_size or i == n):
+            print(f"  eval {i}/{n} images, {i / (time.time() - t0):.1f} img/s", flush=True)
+    res = ev.summary()
+    res["wall_s"] = time.time() - t0
+    names = getattr(dataset, "object_names", {}) or {}
+    for row in res["per_object"]:
+        row["name"] = names.get(row["object_id"], "")
+    return res
+
+
+def report(res: dict, out_dir: Path | None, title: str) -> None:
+    row = {k: res[k] for k in ("images", "ground_truths")}
+    row.update({f"top1@{j:.2f}": res[f"top1_j{j:.2f}"] for j in JACCARD_SWEEP})
+    row["miss@1fppi"] = res["miss_rate_at_1fppi"]
+    print_table(title, [row])
+    print_table("miss rate vs FPPI (reference sweep)", [
+        {"threshold": c["threshold"], "fppi": c["fppi"], "miss_rate": c["miss_rate"]} for c in res["paper_sweep"]])
+    per = res["per_object"]
+    if per:
+        print_table(f"per object ({len(per)})", per[:40])
+    if out_dir is not None:
+        write_json(out_dir / "eval.json", res)
+        plot_curve(res["fppi_curve"], out_dir / "miss_rate_vs_fppi.png", title)
+        print(f"wrote {out_dir / 'eval.json'} and {out_dir / 'miss_rate_vs_fppi.png'}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="grasp-station eval", description=__doc__.split("\n")[0])
+    p.add_argument("--weights", default=None, help="detector checkpoint (default: models/detector/default.pt)")
+    p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--format", default="ours", choices=("ours", "cornell", "ivalab"))
+    p.add_argument("--split", default="object", choices=("object", "image", "imagesets"))
+    p.add_argument("--part", default="test", choices=("test", "train", "all"))
+    p.add_argument("--object-map", default=None, help="Cornell: image -> object id mapping file (z.txt)")
+    p.add_argument("--max-images", type=int, default=None)
+    p.add_argument("--out", default=None, help="directory for eval.json + miss_rate_vs_fppi.png")
+    p.add_argument("--threads", type=int, default=1)
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    from perception.datasets import open_dataset
+    from perception.detector import Detector
+    det = Detector.from_pretrained(args.weights, num_threads=args.threads)
+    kw = {"object_map": args.object_map} if args.format == "cornell" and args.object_map else {}
+    ds = open_dataset(args.data, args.format, args.split, args.part, **kw)
+    print(f"evaluating {det.cfg.name} detector on {len(ds)} {args.split}-wise {args.part} images of {args.data}")
+    res = evaluate(det, ds, args.max_images)
+    res.update({"weights": str(args.weights or "models/detector/default.pt"), "data": str(args.data),
+                "format": args.format, "split": args.split, "part": args.part, "preset": det.cfg.name})
+    out = Path(args.out) if args.out else None
+    report(res, out, f"{det.cfg.name} detector, {args.split}-wise {args.part} split")
+    return 0

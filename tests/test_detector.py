@@ -1,0 +1,173 @@
+"""The detector: decoding, input errors, checkpoints, overfitting, the paper preset."""
+
+import numpy as np
+import pytest
+import torch
+
+from perception.config import DetectorConfig, get_config
+from perception.datasets import AugmentConfig, DetectionTrainSet, collate, open_dataset
+from perception.datasets.toy import write_toy_dataset
+from perception.detector import CheckpointError, Detector, save_checkpoint
+from perception.grasp import class_to_angle
+from perception.model import build_model
+from perception.preprocess import InputError
+
+torch.set_num_threads(1)
+SMALL = dict(input_size=160, rpn_post_nms_top_n_test=50, detections_per_img=50)
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return write_toy_dataset(tmp_path_factory.mktemp("toy") / "d", n_images=6, seed=3)
+
+
+@pytest.fixture(scope="module")
+def small_det():
+    return Detector.from_config(get_config("default", **SMALL), seed=0)
+
+
+def test_postprocess_decodes_classes_to_angles_exactly(small_det):
+    det = small_det
+    s = det.cfg.input_size / 480.0
+    labels = torch.arange(1, 20)
+    boxes = torch.tensor([[40.0, 60.0, 80.0, 70.0]]).repeat(19, 1)
+    out = det.postprocess({"boxes": boxes, "labels": labels, "scores": torch.linspace(0.9, 0.1, 19)},
+                          det.preprocess(np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.float32))[1])
+    assert [g.score for g in out] == sorted([g.score for g in out], reverse=True)
+    for k, g in zip(range(1, 20), out):
+        expect = class_to_angle(k)
+        assert g.angle_deg == pytest.approx(-90.0 if k == 19 else expect, abs=1e-6)  # 90 wraps to -90
+        # box centre (60, 65) in the 160 input -> camera pixels: /s + crop offset (80, 0)
+        assert g.center_px == pytest.approx((60 / s + 80, 65 / s), abs=1e-4)
+        assert g.opening_px == pytest.approx(40 / s, abs=1e-4) and g.jaw_px == pytest.approx(10 / s, abs=1e-4)
+
+
+def test_null_class_rejects_and_classes_1_R_share_nms(small_det):
+    heads = small_det.model.roi_heads
+    props = [torch.tensor([[10.0, 10.0, 50.0, 30.0]] * 3)]
+    logits = torch.full((3, 20), -10.0)
+    logits[0, 0] = 5.0          # null wins -> rejected even though class 3 is high too
+    logits[0, 3] = 4.0
+    logits[1, 1] = 5.0          # class 1 ...
+    logits[2, 19] = 4.0         # ... and class 19: same orientation, same box -> NMS keeps one
+    boxes, scores, labels = heads.postprocess_detections(logits, torch.zeros(3, 80), props, [(160, 160)])
+    assert labels[0].tolist() == [1]
+    assert scores[0][0] > 0.9
+
+
+def test_detect_ranked_batched_and_round_trip(small_det, toy, tmp_path):
+    ds = open_dataset(toy, "ours", None, "all")
+    a, b = ds[0], ds[1]
+    single = small_det.detect(a.rgb, a.depth_m)
+    batch = small_det.detect([a.rgb, b.rgb], [a.depth_m, b.depth_m])
+    assert len(batch) == 2
+    assert [g.score for g in single] == sorted((g.score for g in single), reverse=True)
+    assert len(batch[0]) == len(single)
+    path = tmp_path / "w.pt"
+    small_det.save(path, half=False)
+    back = Detector.from_pretrained(path)
+    again = back.detect(a.rgb, a.depth_m)
+    assert np.allclose([g.center_px for g in again], [g.center_px for g in single], atol=1e-3)
+
+
+def test_input_errors_are_clear(small_det):
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    depth = np.full((480, 640), 0.7, np.float32)
+    with pytest.raises(InputError, match="3 channels"):
+        small_det.detect(np.zeros((480, 640, 4), np.uint8), depth)
+    with pytest.raises(InputError, match="3 channels"):
+        small_det.detect(np.zeros((480, 640), np.uint8), depth)
+    bad = depth.copy()
+    bad[10, 10] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        small_det.detect(rgb, bad)
+    assert isinstance(small_det.detect(rgb, bad, nan_as_missing=True), list)
+    with pytest.raises(InputError, match="float metres"):
+        small_det.detect(rgb, np.full((480, 640), 700, np.uint16))
+    with pytest.raises(InputError, match="needs a depth"):
+        small_det.detect(rgb, None)
+    with pytest.raises(InputError, match="does not match"):
+        small_det.detect(rgb, depth[:100])
+    with pytest.raises(InputError, match="uint8"):
+        small_det.detect(rgb.astype(np.float32) / 255, depth)
+
+
+def test_checkpoint_errors(small_det, tmp_path):
+    with pytest.raises(FileNotFoundError, match="not found"):
+        Detector.from_pretrained(tmp_path / "nope.pt")
+    p = tmp_path / "w.pt"
+    small_det.save(p)
+    with pytest.raises(CheckpointError, match="not the requested 'paper'"):
+        Detector.from_pretrained(p, preset="paper")
+    ck = torch.load(p, weights_only=False)
+    ck["version"] = 99
+    torch.save(ck, tmp_path / "v.pt")
+    with pytest.raises(CheckpointError, match="version 99"):
+        Detector.from_pretrained(tmp_path / "v.pt")
+    torch.save({"model": {}}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not a grasp-station detector"):
+        Detector.from_pretrained(tmp_path / "other.pt")
+    # weights of one network inside a config describing another
+    other = get_config("default", **SMALL).replace(head_hidden=64)
+    save_checkpoint(tmp_path / "mix.pt", other, small_det.model.state_dict())
+    with pytest.raises(CheckpointError, match="do not fit"):
+        Detector.from_pretrained(tmp_path / "mix.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable"):
+        Detector.from_pretrained(tmp_path / "junk.pt")
+
+
+def test_loss_falls_when_overfitting(toy):
+    torch.manual_seed(0)
+    cfg = get_config("default", **SMALL)
+    ds = open_dataset(toy, "ours", None, "all")
+    ds.records = ds.records[:3]
+    batch = collate([DetectionTrainSet(ds, cfg, None)[i] for i in range(3)])
+    model = build_model(cfg).train()
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(30):
+        loss = sum(model(*batch).values())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:3]), losses
+
+
+def test_config_round_trip_and_validation():
+    cfg = get_config("paper")
+    assert DetectorConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="unknown"):
+        DetectorConfig.from_dict({**cfg.to_dict(), "bogus": 1})
+    with pytest.raises(ValueError):
+        get_config("default", input_mode="bgr")
+    assert get_config("default", input_mode="rgbd").in_channels == 4
+
+
+def test_paper_preset_builds_runs_and_trains_one_step():
+    torch.manual_seed(0)
+    cfg = get_config("paper", input_size=128, rpn_pre_nms_top_n_train=200, rpn_post_nms_top_n_train=64,
+                     rpn_post_nms_top_n_test=32, box_batch_size_per_image=32, anchor_sizes=(32, 64, 96))
+    model = build_model(cfg)
+    assert model.backbone[-1][-1].conv3.out_channels == 1024           # layer3: 1024 channels
+    x = torch.randint(0, 255, (1, 3, 128, 128), dtype=torch.uint8)
+    tgt = [{"boxes": torch.tensor([[30.0, 50.0, 90.0, 70.0]]), "labels": torch.tensor([4])}]
+    model.train()
+    opt = torch.optim.SGD(model.parameters(), lr=1e-4, momentum=0.9)
+    losses = model(x, tgt)
+    assert set(losses) == {"loss_objectness", "loss_rpn_box_reg", "loss_classifier", "loss_box_reg"}
+    sum(losses.values()).backward()
+    opt.step()
+    model.eval()
+    with torch.inference_mode():
+        out = model(x)
+    assert set(out[0]) == {"boxes", "labels", "scores"}
+
+
+def test_rgb_and_rgbd_modes_run(toy):
+    ds = open_dataset(toy, "ours", None, "all")
+    s = ds[0]
+    for mode in ("rgb", "rgbd"):
+        det = Detector.from_config(get_config("default", input_mode=mode, **SMALL))
+        assert isinstance(det.detect(s.rgb, s.depth_m if mode == "rgbd" else None), list)

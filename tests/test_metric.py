@@ -1,0 +1,74 @@
+"""The paper's metric on hand-computed cases (perception/evaluate.py)."""
+
+import numpy as np
+import pytest
+
+from perception.evaluate import Evaluation, match_matrix
+from perception.grasp import Grasp
+
+
+def G(x, y, a=0.0, o=20.0, j=10.0, s=1.0, oid=None):
+    return Grasp((x, y), a, o, j, score=s, object_id=oid)
+
+
+def test_match_matrix_angle_gate_and_jaccard():
+    t = [G(0, 0)]
+    J = match_matrix([G(10, 0), G(0, 0, a=29.0), G(0, 0, a=31.0), G(500, 500)], t)
+    assert J[0, 0] == pytest.approx(1 / 3)          # half overlap: 100 / 300
+    assert J[1, 0] > 0.25                           # 29 deg: angle ok
+    assert J[2, 0] == 0.0                           # 31 deg: rejected whatever the overlap
+    assert J[3, 0] == 0.0                           # far away
+
+
+def test_top1_uses_highest_score_only_and_jaccard_sweep():
+    ev = Evaluation()
+    # image 1: best-scored prediction is exact -> correct at every J
+    ev.add([G(0, 0, s=0.9), G(100, 100, s=0.5)], [G(0, 0)])
+    # image 2: best-scored prediction is shifted by 10 px along the opening: J = 1/3
+    ev.add([G(10, 0, s=0.8), G(0, 0, s=0.7)], [G(0, 0)])
+    # image 3: no prediction at all -> wrong
+    ev.add([], [G(0, 0)])
+    r = ev.summary()
+    assert r["top1_j0.25"] == pytest.approx(2 / 3)
+    assert r["top1_j0.30"] == pytest.approx(2 / 3)
+    assert r["top1_j0.35"] == pytest.approx(1 / 3)   # 1/3 < 0.35
+    assert r["top1_j0.40"] == pytest.approx(1 / 3)
+
+
+def test_top1_angle_modulo_180():
+    ev = Evaluation()
+    ev.add([G(0, 0, a=-89.0)], [G(0, 0, a=89.0)])      # 2 degrees apart modulo 180
+    assert ev.summary()["top1_j0.40"] == 1.0
+
+
+def test_miss_rate_vs_fppi_hand_computed():
+    ev = Evaluation()
+    # image A: 2 GT; a TP at 0.9, an FP at 0.8, a TP for the 2nd GT at 0.3
+    ev.add([G(0, 0, s=0.9), G(300, 300, s=0.8), G(100, 0, s=0.3)], [G(0, 0), G(100, 0)])
+    # image B: 1 GT never found; an FP at 0.6; image C: empty scene with an FP at 0.2
+    ev.add([G(400, 400, s=0.6)], [G(0, 0)])
+    ev.add([G(50, 50, s=0.2)], [])
+    c = {round(p["threshold"], 2): p for p in ev.curve([0.95, 0.85, 0.7, 0.5, 0.25, 0.1])}
+    assert c[0.95]["miss_rate"] == 1.0 and c[0.95]["fppi"] == 0.0
+    assert c[0.85]["miss_rate"] == pytest.approx(2 / 3) and c[0.85]["fppi"] == 0.0
+    assert c[0.7]["fppi"] == pytest.approx(1 / 3)
+    assert c[0.5]["fppi"] == pytest.approx(2 / 3)
+    assert c[0.5]["miss_rate"] == pytest.approx(2 / 3)
+    assert c[0.25]["miss_rate"] == pytest.approx(1 / 3) and c[0.25]["fppi"] == pytest.approx(2 / 3)
+    assert c[0.1]["miss_rate"] == pytest.approx(1 / 3) and c[0.1]["fppi"] == pytest.approx(1.0)
+    r = ev.summary()
+    assert r["miss_rate_at_1fppi"] == pytest.approx(1 / 3)
+    assert r["images"] == 3 and r["images_with_grasps"] == 2 and r["ground_truths"] == 3
+
+
+def test_per_object_breakdown_uses_label_image():
+    label = np.zeros((200, 200), np.uint16)
+    label[:, :100] = 7
+    label[:, 100:] = 9
+    ev = Evaluation()
+    truths = [G(50, 50, oid=7), G(150, 50, oid=9)]
+    # the top-scoring detection is on object 9 (correct there); object 7 gets a wrong one
+    ev.add([G(150, 50, s=0.9), G(50, 60, a=60.0, s=0.5)], truths, label, (7, 9))
+    per = {r["object_id"]: r for r in ev.summary()["per_object"]}
+    assert per[9]["top1_j0.25"] == 1.0
+    assert per[7]["top1_j0.25"] == 0.0
