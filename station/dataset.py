@@ -313,10 +313,10 @@ def generate(cfg: GenConfig, workers: int = 1, progress: bool = True) -> dict:
 
     root = Path(cfg.out)
     (root / "images").mkdir(parents=True, exist_ok=True)
+    _check_config(root, cfg)
     mpath = root / "manifest.json"
     if mpath.exists():
         mpath.unlink()   # it will be rebuilt from the per-image JSONs once every sample exists
-    _check_config(root, cfg)
     jobs = [(cfg.to_dict(), s) for s in range(cfg.scenes)]
     results, errors = [], []
     t0 = time.perf_counter()

@@ -1,0 +1,175 @@
+"""Dataset generation: deterministic, resumable, split rules, exporters, depth-noise model."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from perception.grasp import Grasp
+from station import appearance as ap
+from station import dataset as ds
+
+
+def _digest(root: Path) -> dict[str, str]:
+    out = {}
+    for p in sorted((root / "images").iterdir()):
+        out[p.name] = hashlib.sha256(p.read_bytes()).hexdigest()
+    for p in sorted((root / "splits").iterdir()):
+        out["splits/" + p.name] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def _empty_scene_index(cfg: ds.GenConfig) -> int:
+    return next(s for s in range(500) if not ds.scene_plan(cfg, s)[1])
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth")
+    cfg = ds.GenConfig(out=str(root), scenes=2, views=2, seed=0, command="test")
+    assert all(ds.scene_plan(cfg, s)[1] for s in range(2))       # both scenes have objects
+    res = ds.generate(cfg, workers=1, progress=False)
+    return cfg, root, res
+
+
+def test_layout_and_fields(tiny):
+    cfg, root, res = tiny
+    m = json.loads((root / "manifest.json").read_text())
+    assert m["format"] == "grasp-station-dataset" and m["version"] == 1 and m["seed"] == 0
+    assert [im["id"] for im in m["images"]] == ["000000", "000001", "000002", "000003"]
+    for im in m["images"]:
+        iid = im["id"]
+        meta = json.loads((root / "images" / f"{iid}.json").read_text())
+        rgb = cv2.imread(str(root / "images" / f"{iid}_rgb.png"), cv2.IMREAD_UNCHANGED)
+        depth = cv2.imread(str(root / "images" / f"{iid}_depth.png"), cv2.IMREAD_UNCHANGED)
+        label = cv2.imread(str(root / "images" / f"{iid}_label.png"), cv2.IMREAD_UNCHANGED)
+        assert rgb.shape == (480, 640, 3) and rgb.dtype == np.uint8
+        assert depth.dtype == np.uint16 and label.dtype == np.uint16
+        assert 600 < np.median(depth[depth > 0]) < 900                # table ~0.8 m away, in mm
+        assert (depth == 0).mean() > 0.001                             # the sensor model drops pixels
+        assert set(np.unique(label)) - {0} <= set(im["object_ids"])
+        assert meta["positives"], iid
+        for g in meta["positives"]:
+            gg = Grasp.from_dict(g)
+            assert gg.object_id in im["object_ids"]
+            assert np.all(gg.corners() >= 0)
+        assert len(meta["grasps_3d"]) == len(meta["positives"])
+        assert {"intrinsics", "X_WC", "depth_scale_m", "objects", "negatives"} <= set(meta)
+    for name in ("image_train", "image_test", "object_train", "object_test"):
+        assert (root / "splits" / f"{name}.txt").is_file()
+
+
+def test_deterministic_and_resumable(tiny, tmp_path):
+    cfg, root, _ = tiny
+    before = _digest(root)
+    # interrupt simulation: the manifest and one whole sample are gone, plus a stale temp file
+    (root / "manifest.json").unlink()
+    for p in (root / "images").glob("000003*"):
+        p.unlink()
+    (root / "images" / ".000003_rgb.123.tmp.png").write_bytes(b"partial")
+    res = ds.generate(cfg, workers=1, progress=False)
+    assert res["written"] == 1
+    (root / "images" / ".000003_rgb.123.tmp.png").unlink()
+    assert _digest(root) == before
+    # a fresh run into another folder gives the same bytes
+    cfg2 = ds.GenConfig(**{**cfg.to_dict(), "out": str(tmp_path / "again")})
+    ds.generate(cfg2, workers=1, progress=False)
+    assert _digest(tmp_path / "again") == before
+
+
+def test_refuses_to_mix_settings(tiny):
+    cfg, root, _ = tiny
+    other = ds.GenConfig(**{**cfg.to_dict(), "seed": 1})
+    with pytest.raises(SystemExit):
+        ds.generate(other, workers=1, progress=False)
+
+
+def test_empty_scene_has_no_positives(tmp_path):
+    cfg = ds.GenConfig(out=str(tmp_path), scenes=1, views=1, seed=0)
+    s = _empty_scene_index(cfg)
+    ds.generate_scene(cfg, s)
+    meta = json.loads((tmp_path / "images" / f"{ds.image_id(cfg, s, 0)}.json").read_text())
+    assert meta["objects"] == [] and meta["positives"] == [] and meta["negatives"] == []
+
+
+def test_object_wise_split_rule():
+    cfg = ds.GenConfig(out="unused", seed=3)
+    hh, rr, test = ds.object_universe(cfg)
+    assert len([i for i in hh if i in test]) == 2 and len([i for i in rr if i in test]) == 200
+    n_test = 0
+    for s in range(300):
+        is_test, ids = ds.scene_plan(cfg, s)
+        assert len(ids) == len(set(ids)) <= 5
+        assert all((i in test) == is_test for i in ids)
+        n_test += is_test
+    assert 35 < n_test < 90                                          # about 1/5 of the scenes
+
+
+def test_cornell_export(tiny, tmp_path):
+    cfg, root, _ = tiny
+    n = ds.export_cornell(root, tmp_path / "cornell")
+    assert n == 4
+    m = json.loads((root / "manifest.json").read_text())
+    for k, im in enumerate(m["images"]):
+        stem = tmp_path / "cornell" / f"pcd{k:04d}"
+        assert Path(f"{stem}r.png").is_file()
+        d = cv2.imread(f"{stem}d.tiff", cv2.IMREAD_UNCHANGED)
+        assert d.dtype == np.float32 and d.shape == (480, 640)
+        assert np.all(d > 0.1) and 0.6 < np.median(d) < 0.9        # metres, holes in-painted
+        meta = json.loads((root / "images" / f"{im['id']}.json").read_text())
+        lines = Path(f"{stem}cpos.txt").read_text().split("\n")
+        pts = np.array([[float(v) for v in l.split()] for l in lines if l.strip()])
+        assert len(pts) == 4 * len(meta["positives"])
+        for j, g in enumerate(meta["positives"]):
+            quad = pts[4 * j: 4 * j + 4]
+            # first edge p1 -> p2 runs along the closing axis and is the opening
+            e = quad[1] - quad[0]
+            assert np.hypot(*e) == pytest.approx(g["opening_px"], abs=0.01)
+            assert np.hypot(*(quad[2] - quad[1])) == pytest.approx(g["jaw_px"], abs=0.01)
+            back = Grasp.from_corners(quad)
+            assert abs((back.angle_deg - g["angle_deg"] + 90) % 180 - 90) < 0.01
+        assert Path(f"{stem}cneg.txt").is_file()
+    assert (tmp_path / "cornell" / "z.txt").is_file()
+
+
+def test_ivalab_export(tiny, tmp_path):
+    cfg, root, _ = tiny
+    n = ds.export_ivalab(root, tmp_path / "ival")
+    assert n == 4
+    dk = tmp_path / "ival" / "devkit" / "data"
+    img = cv2.imread(str(dk / "Images" / "000000.png"))
+    assert img.shape == (227, 227, 3)
+    rows = [l.split() for l in (dk / "Annotations" / "000000.txt").read_text().splitlines()]
+    assert rows
+    for r in rows:
+        cls, x1, y1, x2, y2 = int(r[0]), *map(float, r[1:])
+        assert 1 <= cls <= 19 and x2 > x1 and y2 > y1
+    assert (dk / "ImageSets" / "train.txt").is_file()
+    mo = tmp_path / "ival" / "multiobject"
+    assert (mo / "rgbd" / "depth_000000.png").is_file()
+    assert (mo / "annotations" / "rgb_000000_annotations.txt").is_file()
+
+
+def test_depth_noise_model():
+    rng = np.random.default_rng(0)
+    z = np.full((120, 200), 0.8, np.float32)
+    z[40:80, 60:140] = 0.7                                             # a box 10 cm proud
+    rgb = np.full((120, 200, 3), 150, np.uint8)
+    rgb[:20, :20] = 5                                                  # a black patch
+    n = ap.depth_noise(z, rgb, 615.0, rng)
+    assert (n[:20, :20] == 0).mean() > 0.4                             # dark surface drops out
+    edge = np.zeros_like(z, bool)
+    edge[38:82, 58:62] = True
+    assert (n[edge] == 0).mean() > 0.2                                 # missing at depth edges
+    assert (n[50:70, 141:146] == 0).mean() > 0.5                       # stereo shadow beside the box
+    flat = n[90:118, 150:198]
+    assert 0.0005 < flat[flat > 0].std() < 0.005
+    # noise grows with distance
+    far = ap.depth_noise(np.full((100, 100), 1.8, np.float32), None, 615.0, np.random.default_rng(1))
+    near = ap.depth_noise(np.full((100, 100), 0.5, np.float32), None, 615.0, np.random.default_rng(1))
+    assert far[far > 0].std() > 2 * near[near > 0].std()
