@@ -48,6 +48,7 @@ class BackprojectionParams:
     min_object_height_m: float = 0.008  # above the table = object
     grasp_depth_m: float = 0.025       # pad centre below the object's top surface
     max_grasp_fraction: float = 0.6    # ... but at most this fraction of the object's height
+    finger_landing: bool = False       # lift the grasp so each finger tip clears its footprint (off: worse on the bowl rim in simulation)
     thin_extent_m: float = 0.0         # narrower than this along the closing axis = a thin part
     thin_grasp_depth_m: float = 0.008  # ... grasped this far below its top
     tip_clearance_m: float = 0.008     # finger tips stay this far above the table
@@ -297,6 +298,26 @@ def backproject_grasp(grasp: Grasp, depth_m: np.ndarray, intrinsics: CameraIntri
     else:
         depth_into = min(p.grasp_depth_m, p.max_grasp_fraction * height) if on_object else 0.0
         z_G = max(surface_z - depth_into, z_min)
+
+    # Finger landing: each finger descends on its own footprint (finger thickness along the
+    # closing axis, finger width across, at +-opening/2): its tip must stay above whatever the
+    # depth image shows there (the table, a bowl's inside, a neighbour).
+    if p.finger_landing:
+        px_per_m = grasp.opening_px / max(rect_opening_m, 1e-6)
+        v = np.array([-u[1], u[0]])
+        half_open_px = 0.5 * opening * px_per_m
+        ft = 0.5 * gripper.finger_thickness_m * px_per_m
+        fw = 0.5 * gripper.finger_width_m * px_per_m
+        under = []
+        for side in (-1.0, 1.0):
+            fc = type(grasp)(tuple(c + side * (half_open_px + ft) * u), grasp.angle_deg,
+                             max(2 * ft, 1.0), max(2 * fw, 1.0))
+            zf = _local_heights(depth_m, intrinsics, X_WC, _rect_samples(fc, ft, fw))
+            zf = zf[np.isfinite(zf)]
+            if len(zf):
+                under.append(float(np.percentile(zf, 95)))
+        if under:
+            z_G = max(z_G, max(under) + gripper.tip_depth_m + p.tip_clearance_m)
 
     X_WG = np.eye(4)
     X_WG[:3, :3] = R_WG

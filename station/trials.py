@@ -217,7 +217,7 @@ def run_trial(env: PickEnvironment, source, obj_index: int, trial: int, seed: in
             return res
 
         # ---- select + back-project + plan (the timed planning step)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         ordered = order_candidates(grasps, policy, depth_m=cap.depth_m, intrinsics=cap.intrinsics,
                                    X_WC=cap.X_WC, table_z=TABLE_Z)
 
@@ -228,6 +228,7 @@ def run_trial(env: PickEnvironment, source, obj_index: int, trial: int, seed: in
         plan, index, attempts = plan_first_reachable(
             env.planner, [(g, lazy(g)) for g in ordered], env.home_q)
         tm["plan_ms"] = 1000 * (time.perf_counter() - t)
+        tm["plan_cpu_ms"] = 1000 * (time.process_time() - c)
         res.attempts = [asdict(a) for a in attempts]
         if plan is None:
             res.reason = "unreachable"
@@ -416,6 +417,7 @@ def summarize(results: list[dict]) -> dict:
         "detect_ms": _median(t.get("detect_ms") for t in tm),
         "plan_ms": _median(t.get("plan_ms") for t in tm),
         "plan_committed_ms": _median(t.get("plan_committed_ms") for t in tm),
+        "plan_cpu_ms": _median(t.get("plan_cpu_ms") for t in tm),
         "label_ms": _median(t.get("label_ms") for t in tm),
         "capture_ms": _median(t.get("capture_ms") for t in tm),
         "trial_wall_s": _median(t.get("wall_s") for t in tm),
@@ -440,6 +442,7 @@ def print_summary(summary: dict, source: str) -> None:
         {"step": "plan (select + back-project + IK + diff IK, all candidates tried)",
          "value": t["plan_ms"], "unit": "ms"},
         {"step": "plan, committed grasp only", "value": t["plan_committed_ms"], "unit": "ms"},
+        {"step": "plan, CPU time of this process", "value": t["plan_cpu_ms"], "unit": "ms"},
         {"step": "ground-truth labelling (judge only)", "value": t["label_ms"], "unit": "ms"},
         {"step": "RGB-D capture", "value": t["capture_ms"], "unit": "ms"},
         {"step": "trial wall time", "value": t["trial_wall_s"], "unit": "s"},
