@@ -56,7 +56,7 @@ class DetectorConfig:
     backbone_checkpoint: str | None = None  # local torchvision checkpoint (resnet50_c4) to init from
 
     # ---- grasp proposal network (RPN) on the stride-16 map --------------------------------------
-    anchor_sizes: tuple[int, ...] = (24, 48, 96)          # 3 scales (input pixels)
+    anchor_sizes: tuple[int, ...] = (12, 20, 32)          # 3 scales (input pixels, sqrt of area)
     aspect_ratios: tuple[float, ...] = (0.25, 0.5, 1.0)   # 3 ratios, height / width of reset boxes
     rpn_pre_nms_top_n_train: int = 600
     rpn_post_nms_top_n_train: int = 256

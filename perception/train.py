@@ -5,9 +5,10 @@
 * Data: a dataset directory (``--format ours|cornell|ivalab``), the train part of ``--split``
   (object-wise by default: the test objects are never seen); the paper's augmentation
   (perception/datasets/common.py: random rotation, translation, mild scale, labels transformed).
-* Schedule: AdamW, linear warm-up then cosine decay, over ``--epochs`` or, with ``--minutes``,
-  over the number of steps that fit the budget at the throughput measured in the first steps
-  (the step count is then fixed and stored, so ``--resume`` continues the same schedule).
+* Schedule: AdamW, linear warm-up then cosine decay over ``--epochs``, or, with ``--minutes``,
+  over the wall-clock budget (the cosine follows elapsed / budget and training stops when the budget
+  is spent: robust to the machine being shared; the elapsed time is checkpointed so ``--resume``
+  continues the same schedule).
 * Progress: a line every ``--log-every`` steps (losses, lr, images/s, ETA), ``log.csv`` rows,
   ``summary.json`` at the end.
 * Checkpoints: ``last.pt`` every ``--ckpt-minutes`` (atomic write) and at the end; ``--resume``
@@ -56,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="default", choices=("default", "paper"))
     p.add_argument("--input-mode", default=None, choices=("rgd", "rgb", "rgbd"),
                    help="override the preset's input (ablation)")
+    p.add_argument("--input-size", type=int, default=None, help="override the preset's input size")
     p.add_argument("--backbone-checkpoint", default=None, help="local torchvision backbone weights")
     p.add_argument("--out", required=True, help="run directory (checkpoints, logs)")
     p.add_argument("--split", default="object", choices=("object", "image", "imagesets"))
@@ -85,6 +87,12 @@ def _worker_init(_):
     import cv2
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
+
+
+def _lr_factor_frac(step: int, frac: float, warmup: int) -> float:
+    if step < warmup:
+        return (step + 1) / warmup
+    return 0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, frac)))
 
 
 def _lr_factor(step: int, total: int, warmup: int) -> float:
@@ -124,6 +132,8 @@ def train(args) -> dict:
             overrides["input_mode"] = args.input_mode
         if args.backbone_checkpoint:
             overrides["backbone_checkpoint"] = args.backbone_checkpoint
+        if args.input_size:
+            overrides["input_size"] = args.input_size
         cfg = get_config(args.preset, **overrides)
 
     random.seed(args.seed)
@@ -151,7 +161,13 @@ def train(args) -> dict:
     if state is not None:
         model.load_state_dict(state["state_dict"])
         opt.load_state_dict(state["optimizer"])
-        step, total_steps, elapsed0 = state["step"], state["total_steps"], state["elapsed_s"]
+        step, elapsed0 = state["step"], state["elapsed_s"]
+        if args.epochs is None:  # the stored schedule (an explicit --epochs replaces it)
+            total_steps = state["total_steps"]
+        if total_steps is None and args.minutes is None:
+            args.minutes = state["args"].get("minutes")
+        if total_steps is None and args.minutes is None:
+            raise ValueError("--resume of a --minutes run needs its budget")
         torch.set_rng_state(state["torch_rng"])
     log_path = out / "log.csv"
     fields = ["step", "epoch", "loss", "loss_objectness", "loss_rpn_box_reg", "loss_classifier",
@@ -180,9 +196,8 @@ def train(args) -> dict:
     last_ckpt = time.time()
     win_t, win_imgs = time.time(), 0
     acc = {}
-    calib_steps = 15
     model.train()
-    done = total_steps is not None and step >= total_steps
+    done = (step >= total_steps) if total_steps is not None else elapsed0 >= args.minutes * 60
     while not done:
         epoch, offset = divmod(step, steps_per_epoch)
         train_set.set_epoch(epoch)
@@ -192,12 +207,11 @@ def train(args) -> dict:
                                              persistent_workers=False, worker_init_fn=_worker_init,
                                              prefetch_factor=4 if args.workers else None)
         for images, targets in loader:
-            if total_steps is None and step >= calib_steps:  # --minutes: fix the schedule now
-                rate = (time.time() - t_start) / step
-                total_steps = max(step + 1, int(args.minutes * 60 / rate))
-                print(f"  {rate:.2f} s/step measured: {total_steps} steps "
-                      f"({total_steps / steps_per_epoch:.1f} epochs) fit {args.minutes:g} min", flush=True)
-            lr = args.lr * _lr_factor(step, total_steps or 10 ** 9, args.warmup)
+            if total_steps is None:  # --minutes: the schedule follows the wall clock
+                frac = (elapsed0 + time.time() - t_start) / (args.minutes * 60)
+                lr = args.lr * _lr_factor_frac(step, frac, args.warmup)
+            else:
+                lr = args.lr * _lr_factor(step, total_steps, args.warmup)
             for gparam in opt.param_groups:
                 gparam["lr"] = lr
             images = images.to(device)
@@ -213,10 +227,10 @@ def train(args) -> dict:
             step += 1
             win_imgs += images.shape[0]
             for k, v in losses.items():
-                acc[k] = acc.get(k, 0.0) + float(v)
-            acc["loss"] = acc.get("loss", 0.0) + float(loss)
+                acc[k] = acc.get(k, 0.0) + float(v.detach())
+            acc["loss"] = acc.get("loss", 0.0) + float(loss.detach())
             acc["_n"] = acc.get("_n", 0) + 1
-            if step % args.log_every == 0 or (total_steps is not None and step >= total_steps):
+            if step % args.log_every == 0:
                 now = time.time()
                 ips = win_imgs / max(now - win_t, 1e-9)
                 row = {k: acc[k] / acc["_n"] for k in acc if k != "_n"}
@@ -224,7 +238,10 @@ def train(args) -> dict:
                            elapsed_s=elapsed0 + now - t_start)
                 logw.writerow({k: row.get(k) for k in fields})
                 logf.flush()
-                eta = (total_steps - step) * (now - win_t) / max(acc["_n"], 1) if total_steps else float("nan")
+                if total_steps:
+                    eta = (total_steps - step) * (now - win_t) / max(acc["_n"], 1)
+                else:
+                    eta = args.minutes * 60 - (elapsed0 + now - t_start)
                 print(f"step {step}/{total_steps or '?'} ep {row['epoch']:.2f} loss {row['loss']:.3f} "
                       f"(obj {row.get('loss_objectness', 0):.3f} rpn {row.get('loss_rpn_box_reg', 0):.3f} "
                       f"cls {row.get('loss_classifier', 0):.3f} box {row.get('loss_box_reg', 0):.3f}) "
@@ -233,7 +250,8 @@ def train(args) -> dict:
             if time.time() - last_ckpt > args.ckpt_minutes * 60:
                 save()
                 last_ckpt = time.time()
-            if total_steps is not None and step >= total_steps:
+            if (total_steps is not None and step >= total_steps) or (
+                    total_steps is None and elapsed0 + time.time() - t_start >= args.minutes * 60):
                 done = True
                 break
     save(final=True)

@@ -520,7 +520,7 @@ def bench_main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
     cx, cy = cfg.workspace_center
     half = cfg.workspace_size_m / 2
-    times, unreachable = [], 0
+    times, cpu_times, unreachable = [], [], 0
     for _ in range(args.grasps):
         yaw = rng.uniform(-math.pi, math.pi)
         X = np.eye(4)
@@ -528,15 +528,18 @@ def bench_main(argv: list[str] | None = None) -> int:
         z = rng.uniform(0.026, 0.08)
         X[:3, 3] = [rng.uniform(cx - half, cx + half), rng.uniform(cy - half, cy + half), z]
         gp = GraspPose(X, 0.07, z + 0.02, 0.0, z + 0.02)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         try:
             planner.plan(gp, planner.arm.nominal_q)
         except Unreachable:
             unreachable += 1
         times.append(1000 * (time.perf_counter() - t))
+        cpu_times.append(1000 * (time.process_time() - c))
     rows = [{"measure": "plan ms per grasp (median)", "value": float(np.median(times))},
             {"measure": "plan ms per grasp (p90)", "value": float(np.percentile(times, 90))},
-            {"measure": "unreachable grasps", "value": unreachable}]
+            {"measure": "plan CPU ms per grasp (median)", "value": float(np.median(cpu_times))},
+            {"measure": "unreachable grasps", "value": unreachable},
+            {"measure": "load average (1 min)", "value": os.getloadavg()[0]}]
     results = []
     if args.trials > 0:
         results = run_protocol("household", args.trials, ("top1",), "oracle", args.seed,

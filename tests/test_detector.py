@@ -171,3 +171,20 @@ def test_rgb_and_rgbd_modes_run(toy):
     for mode in ("rgb", "rgbd"):
         det = Detector.from_config(get_config("default", input_mode=mode, **SMALL))
         assert isinstance(det.detect(s.rgb, s.depth_m if mode == "rgbd" else None), list)
+
+
+def test_train_cli_checkpoints_and_resumes(toy, tmp_path):
+    from perception.train import main as train_main
+    out = tmp_path / "run"
+    common = ["--data", str(toy), "--out", str(out), "--split", "image", "--input-size", "128",
+              "--batch-size", "2", "--workers", "0", "--log-every", "1", "--no-eval"]
+    assert train_main(common + ["--epochs", "1"]) == 0
+    first = torch.load(out / "last.pt", weights_only=False)
+    assert first["step"] == 2 and (out / "model.pt").is_file()
+    assert train_main(common + ["--epochs", "2", "--resume"]) == 0
+    second = torch.load(out / "last.pt", weights_only=False)
+    assert second["step"] == 4
+    rows = (out / "log.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("step,") and len(rows) == 5       # header + 4 steps, appended on resume
+    det = Detector.from_pretrained(out / "model.pt", preset="default")
+    assert det.cfg.input_size == 128

@@ -23,8 +23,7 @@ import numpy as np
 
 from perception.config import DetectorConfig
 from perception.grasp import Grasp, angle_to_class
-from perception.preprocess import (angle_rotation_matrix, base_transform, compose, make_input,
-                                   transform_grasps)
+from perception.preprocess import angle_rotation_matrix, base_transform, compose, transform_grasps
 
 
 @dataclass
@@ -158,8 +157,9 @@ class DetectionTrainSet:
     """torch-style dataset: (uint8 tensor (C, S, S), target dict) with augmentation."""
 
     def __init__(self, base: GraspDatasetBase, cfg: DetectorConfig, augment: AugmentConfig | None,
-                 seed: int = 0):
+                 seed: int = 0, with_grasps: bool = False):
         self.base, self.cfg, self.augment, self.seed = base, cfg, augment, seed
+        self.with_grasps = with_grasps  # also return (N, 5) cx, cy, angle_deg, opening, jaw
         self.epoch = 0
 
     def __len__(self) -> int:
@@ -181,10 +181,14 @@ class DetectionTrainSet:
         if rng is not None and self.augment.brightness > 0:
             f = rng.uniform(1 - self.augment.brightness, 1 + self.augment.brightness)
             rgb = np.clip(rgb.astype(np.float32) * f, 0, 255).astype(np.uint8)
-        import cv2
         arr = _make_input_replicate(rgb, s.depth_m, self.cfg, M)
         grasps = grasps_in_input(s.grasps, M, self.cfg.input_size)
-        return to_tensor(arr), grasps_to_target(grasps, self.cfg.num_angle_classes)
+        target = grasps_to_target(grasps, self.cfg.num_angle_classes)
+        if self.with_grasps:
+            import torch
+            target["grasps"] = torch.tensor([[*g.center_px, g.angle_deg, g.opening_px, g.jaw_px] for g in grasps],
+                                            dtype=torch.float32).reshape(-1, 5)
+        return to_tensor(arr), target
 
 
 def _make_input_replicate(rgb, depth_m, cfg: DetectorConfig, M):
