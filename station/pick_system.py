@@ -186,6 +186,9 @@ class PickParams:
     move_speed_fraction: float = 0.5     # joint-space moves: of the joint speed limits
     min_move_s: float = 0.8
     max_attempts: int = 25               # candidates tried by the planner per capture
+    # after a pick that held nothing, candidates this close to it (centre px, angle deg) go last
+    retry_distance_px: float = 12.0
+    retry_angle_deg: float = 20.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -239,6 +242,7 @@ class PickStatus(_Immutable):
     t_end: float = 0.0                   # the current motion's end time
     picks: tuple = ()                    # PickRecord
     done_reason: str = ""
+    failed: tuple = ()                   # image grasps that were tried and held nothing
 
     @property
     def current(self) -> PickRecord | None:
@@ -346,6 +350,8 @@ class PickStateMachine(LeafSystem):
             held = opening > p.held_min_opening_m
             picks = st.picks[:-1] + (replace(st.picks[-1], held=held),)
             st = replace(st, picks=picks)
+            if not held and st.picks[-1].grasp is not None:
+                st = replace(st, failed=st.failed + (st.picks[-1].grasp,))
             if held and self.bin is not None:
                 return self._move(st, t, "transfer", self._bin_q(st.q_end), st.w_end)
             # nothing held: open and go home, then look again
@@ -377,7 +383,8 @@ class PickStateMachine(LeafSystem):
                                              self.params.table_z, params=self.bp_params)
 
         q_start = np.asarray(st.q_end, float)
-        plan, index, attempts = plan_first_reachable(self.planner, [(g, lazy(g)) for g in sel.ordered],
+        ordered = self._demote_failed(sel.ordered, st.failed)
+        plan, index, attempts = plan_first_reachable(self.planner, [(g, lazy(g)) for g in ordered],
                                                      q_start, self.params.max_attempts)
         plan_ms = 1000 * (time.perf_counter() - t0)
         rec = replace(rec, plan_ms=plan_ms, attempts=tuple(attempts))
@@ -385,13 +392,29 @@ class PickStateMachine(LeafSystem):
             rec = replace(rec, outcome="unreachable",
                           message=attempts[0].reason if attempts else "no candidate")
             return replace(st, mode="done", t_mode=t, picks=st.picks + (rec,), done_reason="unreachable")
-        rec = replace(rec, candidate_index=index, grasp=sel.ordered[index], plan=plan, t_start=t,
+        rec = replace(rec, candidate_index=index, grasp=ordered[index], plan=plan, t_start=t,
                       outcome="planned")
         return replace(st, mode="pick", t_mode=t, picks=st.picks + (rec,),
                        iiwa_traj=plan.iiwa_trajectory(t),
                        wsg_traj=plan.wsg_trajectory(t, st.w_end),
                        q_end=tuple(plan.q[-1]), w_end=float(plan.grip_width_m),
                        t_end=t + plan.duration_s)
+
+    def _demote_failed(self, ordered, failed) -> list:
+        """A real cell's retry rule: do not repeat a grasp that just came up empty."""
+        if not failed:
+            return list(ordered)
+        from perception.grasp import angle_difference_deg
+
+        p = self.params
+
+        def near(g):
+            return any(np.hypot(g.center_px[0] - f.center_px[0], g.center_px[1] - f.center_px[1])
+                       < p.retry_distance_px and angle_difference_deg(g.angle_deg, f.angle_deg)
+                       < p.retry_angle_deg for f in failed)
+
+        flags = [near(g) for g in ordered]
+        return [g for g, f in zip(ordered, flags) if not f] + [g for g, f in zip(ordered, flags) if f]
 
     # ---- motions ---------------------------------------------------------------------------------
     def _bin_q(self, q_seed) -> np.ndarray:

@@ -1,0 +1,193 @@
+"""Issue 6, closed loop: the detector LeafSystem, the pick FSM in one Simulator, no-grasp trials."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from perception.grasp import Grasp
+from planning.grasp_source import StaticGraspSource
+
+
+@pytest.fixture(scope="module")
+def box_scene():
+    """Camera + table + one box (no robot) with a GraspDetectorSystem on the camera ports."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from station.builder import BoxSpec, build_station
+    from station.config import StationConfig
+    from station.detector_system import add_detector
+
+    station = build_station(StationConfig(include_robot=False), [BoxSpec("box", 1, (0.05, 0.04, 0.04))])
+    b = DiagramBuilder()
+    sd = b.AddSystem(station.diagram)
+    det = add_detector(b, sd, station, StaticGraspSource([]))
+    b.ExportInput(det.get_capture_request_input_port(), "capture_request")
+    return station, b.Build(), det
+
+
+def _detector_diagram(box_scene, source):
+    from pydrake.math import RigidTransform
+
+    station, diagram, det = box_scene
+    det.source = source
+    det.history.clear()
+    context = diagram.CreateDefaultContext()
+    pc = station.plant_context(context)
+    station.plant.SetFreeBodyPose(pc, station.objects[0].body, RigidTransform([0.55, 0.0, 0.02]))
+    return diagram, det, context
+
+
+def test_detector_system_ports_and_capture(box_scene):
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.framework import PortDataType
+    from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+    from perception.detector import Detector
+    from station.detector_system import Detection
+
+    from station.detector_system import as_grasp_source
+
+    detector = Detector.from_config("default")  # untrained: plumbing only
+    diagram, det, context = _detector_diagram(box_scene, as_grasp_source(detector))
+    assert det.get_rgb_input_port().get_data_type() == PortDataType.kAbstractValued
+    assert det.get_depth_input_port().get_data_type() == PortDataType.kAbstractValued
+    assert det.get_capture_request_input_port().size() == 1
+    assert isinstance(det.get_rgb_input_port().Allocate().get_value(), ImageRgba8U)
+    assert isinstance(det.get_depth_input_port().Allocate().get_value(), ImageDepth32F)
+    assert det.get_grasps_output_port().get_data_type() == PortDataType.kAbstractValued
+    assert isinstance(det.get_grasps_output_port().Allocate(), AbstractValue)
+
+    dctx = det.GetMyMutableContextFromRoot(context)
+    assert det.get_grasps_output_port().Eval(dctx) == []          # nothing captured yet
+    d = det.detect_now(dctx)
+    assert isinstance(d, Detection) and d.index == 1
+    assert d.observation.rgb.shape == (480, 640, 3) and d.observation.depth_m.dtype == np.float32
+    # the box is seen: the depth at the image centre is the box top (0.8 - 0.04 m away)
+    assert abs(float(d.observation.depth_m[240, 320]) - 0.76) < 0.01
+    assert d.capture_ms > 0 and d.detect_ms > 0 and d.latency_ms == d.capture_ms + d.detect_ms
+    out = det.get_grasps_output_port().Eval(dctx)
+    assert isinstance(out, list) and all(isinstance(g, Grasp) for g in out)
+    assert [g.score for g in out] == sorted((g.score for g in out), reverse=True)
+    assert "scene" not in d.observation.extra                      # no ground truth for a detector
+
+
+def test_detector_runs_only_when_a_capture_is_requested(box_scene):
+    from pydrake.systems.analysis import Simulator
+
+    g = Grasp((320.0, 240.0), 0.0, 40.0, 20.0, score=0.9)
+    diagram, det, context = _detector_diagram(box_scene, StaticGraspSource([g]))
+    port = diagram.GetInputPort("capture_request")
+    port.FixValue(context, [0.0])
+    sim = Simulator(diagram, context)
+    sim.AdvanceTo(0.05)
+    assert det.history == []                                       # no request: no render, no detect
+    port.FixValue(context, [1.0])
+    sim.AdvanceTo(0.10)
+    assert len(det.history) == 1 and det.history[0].index == 1
+    dctx = det.GetMyContextFromRoot(context)
+    assert det.get_detection_output_port().Eval(dctx).grasps == (g,)
+    assert det.get_grasps_output_port().Eval(dctx) == [g]
+    sim.AdvanceTo(0.15)
+    assert len(det.history) == 1                                   # served once
+    port.FixValue(context, [2.0])
+    sim.AdvanceTo(0.20)
+    assert len(det.history) == 2 and det.history[-1].time_s <= 0.20
+
+
+def test_detector_source_registered():
+    from planning.grasp_source import source_names
+    from station.detector_source import DetectorGraspSource
+    import planning.grasp_source as gs
+
+    assert "detector" in source_names()
+    from perception.detector import Detector
+
+    src = gs.make_source("detector", detector=Detector.from_config("default"))
+    assert isinstance(src, DetectorGraspSource) and src.name == "detector"
+
+
+# ---------------------------------------------------------------------- closed-loop pick trials
+@pytest.fixture(scope="module")
+def stapler_loop():
+    from station.objects import household_object
+    from station.pick_system import ClosedLoopPickEnvironment, PickParams
+
+    return ClosedLoopPickEnvironment(None, [household_object("stapler")], "oracle", policy="top1",
+                                     params=PickParams(place=False))
+
+
+@pytest.mark.slow
+def test_closed_loop_oracle_pick_succeeds(stapler_loop):
+    from planning.grasp_source import make_source
+    from station.pick_system import run_closed_loop_trial
+
+    r = run_closed_loop_trial(stapler_loop, 0, trial=0, seed=0, source=make_source("oracle"),
+                              source_name="oracle")
+    assert r.reason == "success", r.message
+    assert r.success and r.detected and r.lift_height_m >= 0.10
+    tm = r.timing
+    assert tm["image_to_plan_ms"] == pytest.approx(tm["detect_ms"] + tm["select_ms"] + tm["plan_ms"])
+    assert tm["sim_s"] > 5.0
+    json.dumps(r.to_dict())
+
+
+def test_trial_with_nothing_detected_is_no_grasp(stapler_loop):
+    from station.pick_system import run_closed_loop_trial
+
+    r = run_closed_loop_trial(stapler_loop, 0, trial=1, seed=0, source=StaticGraspSource([]),
+                              source_name="static")
+    assert not r.success and r.reason == "no_grasp", r.message
+    assert r.n_grasps == 0 and r.timing["sim_s"] < 5.0
+
+
+def test_failing_source_is_no_grasp_not_an_exception(stapler_loop):
+    from station.pick_system import run_closed_loop_trial
+
+    class Broken:
+        name = "broken"
+
+        def grasps(self, observation):
+            raise RuntimeError("camera unplugged")
+
+    r = run_closed_loop_trial(stapler_loop, 0, trial=1, seed=0, source=Broken(), source_name="broken")
+    assert r.reason == "no_grasp" and "camera unplugged" in r.message
+
+
+def test_untrained_detector_thresholded_to_nothing_is_no_grasp(stapler_loop):
+    from perception.detector import Detector
+    from station.detector_source import DetectorGraspSource
+    from station.pick_system import run_closed_loop_trial
+
+    src = DetectorGraspSource(Detector.from_config("default"), score_threshold=1.01)
+    r = run_closed_loop_trial(stapler_loop, 0, trial=2, seed=0, source=src, source_name="detector")
+    assert r.reason == "no_grasp", r.message
+
+
+@pytest.mark.slow
+def test_closed_loop_pick_with_shipped_detector(stapler_loop):
+    from station.detector_source import DetectorGraspSource, default_weights_available
+    from station.pick_system import run_closed_loop_trial
+
+    if not default_weights_available():
+        pytest.skip("models/detector/default.pt is absent (the shipped detector weights are not "
+                    "trained yet): the closed-loop pick with the learned detector cannot run")
+    r = run_closed_loop_trial(stapler_loop, 0, trial=0, seed=0, policy="center",
+                              source=DetectorGraspSource(), source_name="detector")
+    stapler_loop.policy = "top1"
+    # the trial must run end to end; success is a benchmark figure (grasp-station pick), not a test
+    assert r.reason in ("success", "no_grasp", "unreachable", "missed", "slipped", "collision"), r.message
+    assert r.timing["detect_ms"] > 0
+
+
+@pytest.mark.slow
+def test_clear_one_object_into_the_bin():
+    from station.clear import clear_table, make_clear_environment
+
+    env = make_clear_environment(1, "oracle", "household", seed=1)   # the screwdriver
+    res = clear_table(env, seed=1)
+    assert res.stop_reason == "nothing graspable left", (res.stop_reason, res.message, res.picks)
+    assert res.cleared == res.objects and res.n_picks >= 1
+    json.dumps(res.to_dict())
