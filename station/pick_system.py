@@ -589,12 +589,13 @@ class ClosedLoopPickEnvironment:
 def run_closed_loop_trial(env: ClosedLoopPickEnvironment, obj_index: int = 0, trial: int = 0,
                           seed: int = 0, policy: str | None = None, source=None,
                           source_name: str | None = None, wall_limit_s: float = 120.0,
-                          label_params=None):
+                          label_params=None, placement_seed: int | None = None):
     """The trial of station.trials.run_trial, but executed by the diagram's own systems.
 
     Same seeds, judge and ``TrialResult`` as the open-loop harness (one object alone on the table
     in ``env``); the capture, detection, selection, planning and execution all happen inside the
     Simulator. ``timing`` adds ``select_ms`` and ``image_to_plan_ms`` (detect + select + plan).
+    ``placement_seed`` replays a recorded trial (its ``seed`` field) instead of deriving the seed.
     """
     from perception.grasp import is_correct
     from planning.gripper import WSG50
@@ -608,7 +609,7 @@ def run_closed_loop_trial(env: ClosedLoopPickEnvironment, obj_index: int = 0, tr
         env.policy = policy
     name = source_name or env.source_name
     obj = env.station.objects[obj_index]
-    ts = trial_seed(seed, obj.object_id, trial)
+    ts = trial_seed(seed, obj.object_id, trial) if placement_seed is None else int(placement_seed)
     res = TrialResult(obj.name, obj.object_id, trial, ts, env.policy, name)
     tm = res.timing
     w_start = time.perf_counter()
