@@ -79,7 +79,7 @@ class DetectorConfig:
     box_bg_iou_thresh: float = 0.5
     box_batch_size_per_image: int = 128
     box_positive_fraction: float = 0.25
-    box_score_thresh: float = 0.05          # candidates below this score are dropped
+    box_score_thresh: float = 0.01          # candidates below this score are dropped
     box_nms_thresh: float = 0.3             # per-class NMS (paper)
     detections_per_img: int = 100
 
