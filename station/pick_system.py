@@ -720,3 +720,64 @@ def run_closed_loop_trial(env: ClosedLoopPickEnvironment, obj_index: int = 0, tr
         tm["cpu_s"] = time.process_time() - c_start
         tm["sim_s"] = context.get_time() if context is not None else 0.0
         tm["motion_sim_s"] = (context.get_time() - sim_t0) if (context is not None and sim_t0) else 0.0
+
+
+# ---------------------------------------------------------------------- hooks for station/trials.py
+
+
+class ClosedLoopTrialEnvironment(ClosedLoopPickEnvironment):
+    """A drop-in for ``station.trials.PickEnvironment`` (same constructor arguments) whose trials
+    run in closed loop: use it with ``run_trial_closed_loop`` (``run_trial``'s signature)."""
+
+    def __init__(self, config=None, objects=None, meshcat=None, motion_params=None,
+                 backprojection_params=None, source="oracle", policy: str = "top1"):
+        super().__init__(config, objects, source, policy=policy, params=PickParams(place=False),
+                         meshcat=meshcat, motion_params=motion_params,
+                         backprojection_params=backprojection_params,
+                         realtime_rate=1.0 if meshcat is not None else None)
+
+
+def run_trial_closed_loop(env: ClosedLoopPickEnvironment, source, obj_index: int, trial: int,
+                          seed: int, policy: str = "top1", source_name: str = "oracle",
+                          wall_limit_s: float = 120.0, label_params=None):
+    """``station.trials.run_trial``'s signature, executed by the closed-loop diagram."""
+    return run_closed_loop_trial(env, obj_index, trial, seed, policy, source, source_name,
+                                 wall_limit_s, label_params)
+
+
+def source_comparison(results: list[dict]) -> list[dict]:
+    """One table for several grasp sources run on the same seeds: a row per object, a
+    ``<source> <policy> detected % / physical %`` column pair per (source, policy), an average row."""
+    keys = list(dict.fromkeys((r["source"], r["policy"]) for r in results))
+    names = list(dict.fromkeys(r["object_name"] for r in results))
+    rows = []
+    for name in names + [None]:
+        row = {"object": "average" if name is None else name.split("/")[-1]}
+        for src, pol in keys:
+            rs = [r for r in results if r["source"] == src and r["policy"] == pol
+                  and (name is None or r["object_name"] == name)]
+            n = len(rs)
+            row[f"{src} {pol} det %"] = 100.0 * sum(bool(r["detected"]) for r in rs) / n if n else None
+            row[f"{src} {pol} phys %"] = 100.0 * sum(bool(r["success"]) for r in rs) / n if n else None
+        rows.append(row)
+    return rows
+
+
+def timing_by_source(results: list[dict]) -> list[dict]:
+    """Median detect / select / plan / image-to-plan ms and trial wall / sim s, per source."""
+    import statistics
+
+    def med(xs):
+        xs = [x for x in xs if x is not None]
+        return float(statistics.median(xs)) if xs else None
+
+    out = []
+    for src in dict.fromkeys(r["source"] for r in results):
+        tm = [r["timing"] for r in results if r["source"] == src]
+        out.append({"source": src, "detect_ms": med(t.get("detect_ms") for t in tm),
+                    "select_ms": med(t.get("select_ms") for t in tm),
+                    "plan_ms": med(t.get("plan_ms") for t in tm),
+                    "image_to_plan_ms": med(t.get("image_to_plan_ms") for t in tm),
+                    "trial_wall_s": med(t.get("wall_s") for t in tm),
+                    "trial_sim_s": med(t.get("sim_s") for t in tm)})
+    return out
