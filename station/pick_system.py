@@ -209,6 +209,7 @@ class PickRecord(_Immutable):
     detect_ms: float = 0.0
     select_ms: float = 0.0
     plan_ms: float = 0.0
+    plan_cpu_ms: float = 0.0
     source_error: str = ""
 
     @property
@@ -224,6 +225,7 @@ class PickRecord(_Immutable):
                 "message": self.message, "attempts": [asdict(a) for a in self.attempts],
                 "timing_ms": {"capture": self.capture_ms, "detect": self.detect_ms,
                               "select": self.select_ms, "plan": self.plan_ms,
+                              "plan_cpu": self.plan_cpu_ms,
                               "image_to_plan": self.image_to_plan_ms},
                 "source_error": self.source_error}
 
@@ -377,6 +379,7 @@ class PickStateMachine(LeafSystem):
             return replace(st, mode="done", t_mode=t, picks=st.picks + (rec,), done_reason="no_grasp")
         obs = det.observation
         t0 = time.perf_counter()
+        c0 = time.process_time()
 
         def lazy(g):
             return lambda: backproject_grasp(g, obs.depth_m, obs.intrinsics, obs.X_WC,
@@ -387,7 +390,8 @@ class PickStateMachine(LeafSystem):
         plan, index, attempts = plan_first_reachable(self.planner, [(g, lazy(g)) for g in ordered],
                                                      q_start, self.params.max_attempts)
         plan_ms = 1000 * (time.perf_counter() - t0)
-        rec = replace(rec, plan_ms=plan_ms, attempts=tuple(attempts))
+        rec = replace(rec, plan_ms=plan_ms, plan_cpu_ms=1000 * (time.process_time() - c0),
+                      attempts=tuple(attempts))
         if plan is None:
             rec = replace(rec, outcome="unreachable",
                           message=attempts[0].reason if attempts else "no candidate")
@@ -643,6 +647,7 @@ def run_closed_loop_trial(env: ClosedLoopPickEnvironment, obj_index: int = 0, tr
         tm["detect_ms"] = rec.detect_ms
         tm["select_ms"] = rec.select_ms
         tm["plan_ms"] = rec.plan_ms
+        tm["plan_cpu_ms"] = rec.plan_cpu_ms
         tm["image_to_plan_ms"] = rec.image_to_plan_ms
         res.n_grasps = rec.n_grasps
         res.attempts = [asdict(a) for a in rec.attempts]

@@ -97,16 +97,24 @@ def test_detector_runs_only_when_a_capture_is_requested(box_scene):
     assert len(det.history) == 2 and det.history[-1].time_s <= 0.20
 
 
-def test_detector_source_registered():
-    from planning.grasp_source import source_names
-    from station.detector_source import DetectorGraspSource
+def test_detector_source_registered_and_loads_a_checkpoint(tmp_path):
     import planning.grasp_source as gs
-
-    assert "detector" in source_names()
     from perception.detector import Detector
+    from station.detector_source import DetectorGraspSource
 
-    src = gs.make_source("detector", detector=Detector.from_config("default"))
+    assert "detector" in gs.source_names()
+    path = tmp_path / "tiny.pt"
+    Detector.from_config("default", seed=1).save(path)      # an untrained checkpoint: plumbing only
+    src = gs.make_source("detector", weights=str(path), seed=0, table_z=0.0)
     assert isinstance(src, DetectorGraspSource) and src.name == "detector"
+    rgb = np.full((480, 640, 3), 120, np.uint8)
+    depth = np.full((480, 640), 0.8, np.float32)
+    depth[200:280, 280:360] = np.nan                          # holes are "missing", not an error
+    from perception.camera import CameraIntrinsics
+    from planning.grasp_source import Observation
+
+    out = src.grasps(Observation(rgb, depth, CameraIntrinsics(), np.eye(4)))
+    assert all(isinstance(g, Grasp) for g in out)
 
 
 # ---------------------------------------------------------------------- closed-loop pick trials
