@@ -45,13 +45,13 @@ class BackprojectionParams:
     center_along: float = 0.2          # fraction of opening_px, each side of the centre
     center_across: float = 0.5         # fraction of jaw_px, each side of the centre
     min_region_px: float = 2.0         # the region is at least this many pixels each side
-    min_object_height_m: float = 0.008  # above the table = object
+    min_object_height_m: float = 0.004  # above the table = object (scissors are 7.8 mm tall)
     grasp_depth_m: float = 0.025       # pad centre below the object's top surface
     max_grasp_fraction: float = 0.6    # ... but at most this fraction of the object's height
     finger_landing: bool = False       # lift the grasp so each finger tip clears its footprint (off: worse on the bowl rim in simulation)
     thin_extent_m: float = 0.0         # narrower than this along the closing axis = a thin part
     thin_grasp_depth_m: float = 0.008  # ... grasped this far below its top
-    tip_clearance_m: float = 0.008     # finger tips stay this far above the table
+    tip_clearance_m: float = 0.003     # finger tips stay this far above the table (flat objects)
     opening_margin_frac: float = 0.10
     opening_margin_m: float = 0.010
     finger_clearance_m: float = 0.008  # per side, beyond the object's scanned extent
