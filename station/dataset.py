@@ -16,6 +16,16 @@ Splits: object-wise = 1/5 of the object ids (household and random pool) are test
 scene is a test scene with probability 1/5 and then uses only test objects, otherwise only train
 objects. Image-wise = a seeded random 1/5 of all images.
 
+Fields added to the documented format (docs/dataset_format.md; no existing field changed):
+``images/NNNNNN.json``: ``objects[].source``; ``positives[].quality`` (labeller score in [0, 1]);
+``negatives[].reason`` (why the grasp fails: wrong_angle, off_object, too_wide, collision, table,
+two_objects, not_antipodal, tip_contact); ``split_object`` ("train" / "test"); ``grasps_3d`` and
+``negatives_3d`` (per rectangle, same order: ``X_WG`` 4x4 grasp frame of planning/gripper.py,
+``opening_m`` contact width, ``pregrasp_opening_m``, ``object_id``, ``quality``, ``reason``);
+``appearance`` (colours and lights of the view); ``settle`` (the settling report).
+``manifest.json``: ``generator`` (all settings), ``test_object_ids``, ``counts``; every object
+record has ``split``. ``generator.json`` guards a resume against different settings.
+
 Commands::
 
     grasp-station dataset --scenes N --out DIR [--seed S] [--workers W] [--views V]
@@ -562,10 +572,14 @@ def validate(root: Path, n_pos: int = 40, n_neg: int = 40, seed: int = 0,
 
     from station.labeller import Grasp3D, simulate_grasp
 
-    m = json.loads((root / "manifest.json").read_text())
-    gen_seed = int(m.get("seed", 0))
+    if (root / "manifest.json").is_file():
+        m = json.loads((root / "manifest.json").read_text())
+        gen_seed = int(m.get("seed", 0))
+        ids = [im["id"] for im in m["images"] if im["object_ids"]]
+    else:   # a dataset still being generated: use the samples finished so far
+        gen_seed = int(json.loads((root / "generator.json").read_text())["seed"])
+        ids = sorted(p.stem for p in (root / "images").glob("[0-9]*.json"))
     rng = np.random.default_rng(seed)
-    ids = [im["id"] for im in m["images"] if im["object_ids"]]
     rng.shuffle(ids)
     pos_trials, neg_trials = [], []
     per_image = 2
