@@ -38,6 +38,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+# perception.detector imports torch + torchvision, which import torch._dynamo -> triton (LLVM).
+# Loading triton after Drake's VTK renderer has rendered segfaults the process (measured: render,
+# then `import torch._dynamo`). Import it here, before any station is built, so that a detector can
+# be loaded at any time later in the process (e.g. a source comparison: oracle, then detector).
+import perception.detector  # noqa: F401,E402
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import EventStatus, LeafSystem

@@ -21,8 +21,8 @@ Diagram (``ClosedLoopPickEnvironment``)::
   ``iiwa.position`` / ``wsg.position`` commands. With ``place=True`` (clearing a table) it checks the
   gripper (fingers not closed = something held), moves to above the bin in joint space (IK), opens,
   returns home and captures again; it ends when the source finds nothing (``no_grasp``), nothing is
-  reachable (``unreachable``) or after ``max_picks``. With ``place=False`` (a pick trial) it ends
-  after the hold (``picked``). Every pick is logged (``PickRecord``: timings, grasp, plan).
+  reachable (``unreachable``) or when a capture still shows grasps after ``max_picks`` picks. With
+  ``place=False`` (a pick trial) it ends after the hold (``picked``). Every pick is logged (``PickRecord``: timings, grasp, plan).
 
 The FSM uses only what a real cell has: images (through the detector), the arm and gripper states.
 Ground truth is used by the judges (``run_closed_loop_trial`` here, station/clear.py) and by the
@@ -363,8 +363,6 @@ class PickStateMachine(LeafSystem):
         if mode == "release":
             return self._move(st, t, "return", self.home_q, self.home_opening)
         if mode == "return":
-            if len(st.picks) >= p.max_picks:
-                return replace(st, mode="done", t_mode=t, done_reason="max_picks")
             return replace(st, mode="capture", t_mode=t)
         raise RuntimeError(f"pick FSM: unknown mode {mode!r}")
 
@@ -377,6 +375,9 @@ class PickStateMachine(LeafSystem):
             rec = replace(rec, outcome="no_grasp",
                           message=det.error or "the grasp source returned no grasp")
             return replace(st, mode="done", t_mode=t, picks=st.picks + (rec,), done_reason="no_grasp")
+        if sum(1 for r in st.picks if r.plan is not None) >= self.params.max_picks:
+            # the budget is spent; the capture above still told whether anything was left
+            return replace(st, mode="done", t_mode=t, done_reason="max_picks")
         obs = det.observation
         t0 = time.perf_counter()
         c0 = time.process_time()

@@ -7,6 +7,9 @@ import json
 import numpy as np
 import pytest
 
+# Import torch (via the detector) at collection, before any test renders: loading torch._dynamo /
+# triton after Drake's VTK renderer has rendered segfaults (see station/detector_system.py).
+import station.detector_system  # noqa: F401
 from perception.grasp import Grasp
 from planning.grasp_source import StaticGraspSource
 
