@@ -188,3 +188,25 @@ def test_train_cli_checkpoints_and_resumes(toy, tmp_path):
     assert rows[0].startswith("step,") and len(rows) == 5       # header + 4 steps, appended on resume
     det = Detector.from_pretrained(out / "model.pt", preset="default")
     assert det.cfg.input_size == 128
+
+
+def test_detect_cli_draws_and_bench_runs(small_det, toy, tmp_path):
+    import json
+
+    from perception.detect import bench_main, main as detect_main
+    w = tmp_path / "w.pt"
+    small_det.save(w)
+    out = tmp_path / "vis.png"
+    rgb = toy / "images" / "000000_rgb.png"
+    depth = toy / "images" / "000000_depth.png"
+    assert detect_main(["--weights", str(w), "--rgb", str(rgb), "--depth", str(depth), "--out", str(out),
+                        "--json", str(tmp_path / "g.json")]) == 0
+    import cv2
+    assert cv2.imread(str(out)).shape == (480, 640, 3)
+    assert "grasps" in json.loads((tmp_path / "g.json").read_text())
+    with pytest.raises(FileNotFoundError):
+        detect_main(["--weights", str(w), "--rgb", str(rgb), "--depth", str(tmp_path / "none.png")])
+    j = tmp_path / "bench.json"
+    assert bench_main(["--weights", str(w), "--data", str(toy), "--images", "3", "--paper-images", "0",
+                       "--threads", "1", "--json", str(j)]) == 0
+    assert json.loads(j.read_text())["rows"][0]["images"] == 3
