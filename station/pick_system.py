@@ -184,6 +184,7 @@ class PickParams:
     held_min_opening_m: float = 0.003    # fingers closed below this = nothing held
     release_s: float = 0.6               # fingers open above the bin
     move_speed_fraction: float = 0.5     # joint-space moves: of the joint speed limits
+    transfer_speed_fraction: float = 0.25  # ... while carrying an object to the bin (gentler)
     min_move_s: float = 0.8
     max_attempts: int = 25               # candidates tried by the planner per capture
     # after a pick that held nothing, candidates this close to it (centre px, angle deg) go last
@@ -355,7 +356,8 @@ class PickStateMachine(LeafSystem):
             if not held and st.picks[-1].grasp is not None:
                 st = replace(st, failed=st.failed + (st.picks[-1].grasp,))
             if held and self.bin is not None:
-                return self._move(st, t, "transfer", self._bin_q(st.q_end), st.w_end)
+                return self._move(st, t, "transfer", self._bin_q(st.q_end), st.w_end,
+                                  p.transfer_speed_fraction)
             # nothing held: open and go home, then look again
             return self._move(st, t, "return", self.home_q, self.home_opening)
         if mode == "transfer":
@@ -436,11 +438,12 @@ class PickStateMachine(LeafSystem):
             raise RuntimeError(f"the bin at {self.bin.center_xy} is out of the arm's reach")
         return q
 
-    def _move(self, st: PickStatus, t: float, mode: str, q1, w1: float) -> PickStatus:
+    def _move(self, st: PickStatus, t: float, mode: str, q1, w1: float,
+              speed_fraction: float | None = None) -> PickStatus:
         p = self.params
         q0 = np.asarray(st.q_end, float)
         q1 = np.asarray(q1, float)
-        vmax = self.planner.arm.v_max * p.move_speed_fraction
+        vmax = self.planner.arm.v_max * (p.move_speed_fraction if speed_fraction is None else speed_fraction)
         T = max(float(np.max(1.5 * np.abs(q1 - q0) / vmax)), p.min_move_s)  # cubic peak = 1.5 x mean
         traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
             [t, t + T], np.column_stack([q0, q1]), np.zeros(7), np.zeros(7))
