@@ -72,7 +72,7 @@ class StaticGraspSource:
 Factory = Callable[..., GraspSource]
 _REGISTRY: dict[str, Factory | str] = {
     "oracle": "station.oracle:OracleGraspSource",
-    "detector": "perception.detector_source:DetectorGraspSource",
+    "detector": "station.detector_source:DetectorGraspSource",
     "geometric": "planning.geometric:GeometricGraspSource",
     "static": StaticGraspSource,
 }

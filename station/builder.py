@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from pydrake.geometry import (
@@ -304,8 +304,11 @@ def _lumped_gripper_controller_plant(config: StationConfig) -> MultibodyPlant:
 # ---------------------------------------------------------------------- the builder
 
 def build_station(config: StationConfig | None = None, objects: list | None = None,
-                  meshcat=None, *, add_visualizer: bool = True) -> Station:
+                  meshcat=None, *, add_visualizer: bool = True,
+                  extra_models: Callable[[Any, Any], Any] | None = None) -> Station:
     """Build the station diagram.
+
+    ``extra_models(plant, parser)`` is called before ``Finalize`` to add fixtures such as a bin.
 
     ``objects=None`` resolves ``config.objects`` / ``config.count`` / ``config.seed`` through
     ``station.objects.resolve_objects``; pass ``[]`` for an empty table. ``meshcat`` (a
@@ -347,6 +350,8 @@ def build_station(config: StationConfig | None = None, objects: list | None = No
         if _hydro_active(config):
             _remove_stud_collisions(plant, scene_graph, wsg)
 
+    if extra_models is not None:
+        extra_models(plant, parser)
     added = _add_objects(plant, parser, objects, config)
     plant.Finalize()
 

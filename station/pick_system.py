@@ -31,11 +31,9 @@ oracle source (through the detector system's ``body_poses`` input).
 
 from __future__ import annotations
 
-import inspect
 import math
 import time
 import traceback
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -97,36 +95,11 @@ def add_bin(plant, spec: BinSpec):
     return inst
 
 
-@contextmanager
-def _bin_hook(spec: BinSpec | None):
-    """Temporarily add the bin inside station.builder (before Finalize) when build_station has no
-    ``extra_models`` hook (see the report: the hook is the clean way)."""
-    if spec is None:
-        yield
-        return
-    from station import builder as builder_module
-
-    original = builder_module._add_objects
-
-    def patched(plant, parser, objects, config):
-        add_bin(plant, spec)
-        return original(plant, parser, objects, config)
-
-    builder_module._add_objects = patched
-    try:
-        yield
-    finally:
-        builder_module._add_objects = original
-
-
 def build_station_with_bin(config=None, objects=None, meshcat=None, bin_spec: BinSpec | None = None):
     from station.builder import build_station
 
-    if bin_spec is not None and "extra_models" in inspect.signature(build_station).parameters:
-        return build_station(config, objects, meshcat,
-                             extra_models=lambda plant, parser: add_bin(plant, bin_spec))
-    with _bin_hook(bin_spec):
-        return build_station(config, objects, meshcat)
+    extra = None if bin_spec is None else (lambda plant, parser: add_bin(plant, bin_spec))
+    return build_station(config, objects, meshcat, extra_models=extra)
 
 
 # ---------------------------------------------------------------------- selection

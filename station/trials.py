@@ -313,21 +313,32 @@ def object_set(objects_arg, seed: int) -> list:
     return resolve_objects(paths, len(paths), seed)
 
 
+def _env_and_trial(closed_loop: bool):
+    """(environment class, trial function): the closed-loop diagram (issue 6) or the open loop."""
+    if closed_loop:
+        from station.pick_system import ClosedLoopTrialEnvironment, run_trial_closed_loop
+
+        return ClosedLoopTrialEnvironment, run_trial_closed_loop
+    return PickEnvironment, run_trial
+
+
 def _job(args) -> dict:
-    (obj_index, trial, seed, policy, source_name, objects_arg, config_dict, wall_limit_s) = args
+    (obj_index, trial, seed, policy, source_name, objects_arg, config_dict, wall_limit_s,
+     closed_loop) = args
     from planning.grasp_source import make_source
     from station.config import StationConfig
 
+    env_cls, trial_fn = _env_and_trial(closed_loop)
     if obj_index not in _WORKER_ENVS:
         _WORKER_ENVS.clear()  # one station per worker at a time: memory stays flat
         spec = object_set(objects_arg, seed)[obj_index]
         cfg = StationConfig.from_dict(config_dict) if config_dict else StationConfig()
-        _WORKER_ENVS[obj_index] = PickEnvironment(cfg, [spec])
+        _WORKER_ENVS[obj_index] = env_cls(cfg, [spec])
     env = _WORKER_ENVS[obj_index]
     if source_name not in _WORKER_SOURCES:
         _WORKER_SOURCES[source_name] = make_source(source_name, seed=seed)
-    r = run_trial(env, _WORKER_SOURCES[source_name], 0, trial, seed, policy, source_name,
-                  wall_limit_s)
+    r = trial_fn(env, _WORKER_SOURCES[source_name], 0, trial, seed, policy, source_name,
+                 wall_limit_s)
     r.timing["build_s"] = env.build_s
     return r.to_dict()
 
@@ -335,7 +346,7 @@ def _job(args) -> dict:
 def run_protocol(objects_arg="household", trials: int = 10, policies=("top1",), source="oracle",
                  seed: int = 0, workers: int = 1, config_dict: dict | None = None,
                  wall_limit_s: float = 120.0, object_filter=None, progress=True,
-                 meshcat=None) -> list[dict]:
+                 meshcat=None, closed_loop: bool = False, record=None) -> list[dict]:
     """Every (policy, object, trial) job; results in job order whatever the number of workers."""
     specs = object_set(objects_arg, seed)
     jobs = []
@@ -344,7 +355,8 @@ def run_protocol(objects_arg="household", trials: int = 10, policies=("top1",), 
             if object_filter and not any(f in spec.name for f in object_filter):
                 continue
             for k in range(trials):
-                jobs.append((i, k, seed, policy, source, objects_arg, config_dict, wall_limit_s))
+                jobs.append((i, k, seed, policy, source, objects_arg, config_dict, wall_limit_s,
+                             closed_loop))
     # Group a worker's jobs by object (fewer station builds); results are re-ordered afterwards.
     results: list[dict] = []
     t0 = time.perf_counter()
@@ -352,13 +364,22 @@ def run_protocol(objects_arg="household", trials: int = 10, policies=("top1",), 
         from planning.grasp_source import make_source
         from station.config import StationConfig
 
+        env_cls, trial_fn = _env_and_trial(closed_loop)
         src = make_source(source, seed=seed)
         cfg = StationConfig.from_dict(config_dict) if config_dict else StationConfig()
         env, env_index = None, None
         for (i, k, _, policy, *_rest) in jobs:
             if env_index != i:
-                env, env_index = PickEnvironment(cfg, [specs[i]], meshcat), i
-            r = run_trial(env, src, 0, k, seed, policy, source, wall_limit_s)
+                env, env_index = env_cls(cfg, [specs[i]], meshcat), i
+            if record is not None and not results:   # --record: the first trial
+                from station.meshcat_tools import start_recording
+
+                start_recording(env.station)
+            r = trial_fn(env, src, 0, k, seed, policy, source, wall_limit_s)
+            if record is not None and not results:
+                from station.meshcat_tools import save_recording
+
+                print(f"recording: {save_recording(env.station, record)}", file=sys.stderr)
             r.timing["build_s"] = env.build_s
             results.append(r.to_dict())
             if progress:
@@ -459,18 +480,25 @@ def _parser(prog="grasp-station pick") -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(prog=prog, description="Pick trials: the paper's physical-grasping "
                                 "protocol (each object alone on the table, random placements).")
-    p.add_argument("--source", default="oracle", choices=source_names(),
-                   help="grasp source (default: oracle = ground-truth labeller)")
+    p.add_argument("--source", default="detector", choices=source_names(),
+                   help="grasp source (default: detector = the shipped weights)")
+    p.add_argument("--sources", default=None,
+                   help="comma-separated sources compared in one run on the same seeds, e.g. "
+                        "detector,oracle,geometric (overrides --source)")
     p.add_argument("--objects", nargs="+", default=["household"],
                    help="'household', 'random' or mesh paths")
     p.add_argument("--only", nargs="*", default=None, help="only objects whose name contains these")
     p.add_argument("--trials", type=int, default=10, help="placements per object (default 10)")
-    p.add_argument("--policy", default="top1", choices=("top1", "center", "both"))
+    p.add_argument("--policy", default="both", choices=("top1", "center", "both"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1, help="parallel processes (same results)")
     p.add_argument("--json", default=None, help="write every trial and the summary here")
     p.add_argument("--config", default=None, help="StationConfig YAML")
     p.add_argument("--meshcat", action="store_true", help="watch in Meshcat (localhost, serial)")
+    p.add_argument("--record", default=None, metavar="FILE.html",
+                   help="static HTML Meshcat recording of the first trial (serial)")
+    p.add_argument("--open-loop", action="store_true",
+                   help="execute with trajectory sources instead of the closed-loop diagram")
     p.add_argument("--wall-limit", type=float, default=120.0, help="seconds per trial (timeout)")
     return p
 
@@ -483,22 +511,44 @@ def main(argv: list[str] | None = None) -> int:
         from station.config import StationConfig
 
         config_dict = StationConfig.from_yaml(args.config).to_dict()
-    meshcat = None
-    if args.meshcat:
-        from pydrake.geometry import Meshcat, MeshcatParams
+    sources = [s.strip() for s in args.sources.split(",")] if args.sources else [args.source]
+    if "detector" in sources:
+        from perception.detector import DEFAULT_WEIGHTS
 
-        meshcat = Meshcat(MeshcatParams(host="localhost"))
+        if not DEFAULT_WEIGHTS.is_file():
+            print(f"grasp-station pick: the shipped detector weights are missing ({DEFAULT_WEIGHTS});"
+                  " train them ('grasp-station train') or use --source oracle|geometric",
+                  file=sys.stderr)
+            return 2
+    meshcat = None
+    if args.meshcat or args.record:
+        from station.meshcat_tools import start_meshcat
+
+        meshcat = start_meshcat("localhost")
         print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
     policies = ("top1", "center") if args.policy == "both" else (args.policy,)
     t0 = time.perf_counter()
-    results = run_protocol(objects_arg, args.trials, policies, args.source, args.seed,
-                           args.workers, config_dict, args.wall_limit, args.only, True, meshcat)
-    summary = summarize(results)
-    print_summary(summary, args.source)
+    results, summaries = [], {}
+    for source in sources:
+        rs = run_protocol(objects_arg, args.trials, policies, source, args.seed, args.workers,
+                          config_dict, args.wall_limit, args.only, True, meshcat,
+                          closed_loop=not args.open_loop,
+                          record=args.record if source == sources[0] else None)
+        summaries[source] = summarize(rs)
+        print_summary(summaries[source], source)
+        print()
+        results += rs
+    summary = summaries[sources[0]]
+    if len(sources) > 1:
+        from station.pick_system import source_comparison, timing_by_source
+
+        print_table("Grasp sources compared (same seeds)", source_comparison(results))
+        print()
+        print_table("Timing by source (medians per trial)", timing_by_source(results))
     print(f"\n{len(results)} trials in {time.perf_counter() - t0:.1f} s with {args.workers} worker(s)")
     if args.json:
         write_json(args.json, {"command": "pick", "args": vars(args), "summary": summary,
-                               "trials": results})
+                               "summaries": summaries, "trials": results})
         print(f"wrote {args.json}")
     return 0
 
