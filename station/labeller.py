@@ -580,7 +580,7 @@ def _convex_pieces(spec) -> list[trimesh.Trimesh]:
     return out or [spec.visual_mesh.convex_hull]
 
 
-def _add_object(plant, spec, X_WO, mu: float, name: str):
+def _add_object(plant, spec, X_WO, mu: float, name: str, min_mass_kg: float = 0.0):
     """A free body with the object's collision pieces (convex meshes) and its mass/inertia."""
     from pydrake.common import MemoryFile
     from pydrake.geometry import Convex, InMemoryMesh, ProximityProperties
@@ -589,7 +589,7 @@ def _add_object(plant, spec, X_WO, mu: float, name: str):
     from pydrake.multibody.tree import SpatialInertia, UnitInertia
 
     mesh = spec.visual_mesh
-    mass = float(getattr(spec, "mass_kg", 0.1) or 0.1)
+    mass = max(float(getattr(spec, "mass_kg", 0.1) or 0.1), min_mass_kg)
     hull = mesh if mesh.is_volume else mesh.convex_hull
     com = np.asarray(hull.center_mass, dtype=float)
     I = np.asarray(hull.moment_inertia, dtype=float) / max(hull.mass, 1e-12) * mass
@@ -599,7 +599,7 @@ def _add_object(plant, spec, X_WO, mu: float, name: str):
     body = plant.AddRigidBody(name, inst, SpatialInertia(mass, com, G))
     props = ProximityProperties()
     props.AddProperty("material", "coulomb_friction", CoulombFriction(mu, mu))
-    props.AddProperty("material", "point_contact_stiffness", 1e5)
+    props.AddProperty("material", "point_contact_stiffness", 1e6)
     props.AddProperty("material", "hunt_crossley_dissipation", 20.0)
     for i, piece in enumerate(_convex_pieces(spec)):
         text = piece.export(file_type="obj")
@@ -625,7 +625,7 @@ def _add_gripper(plant, X_WG, pre_open: float, gripper: GripperGeometry, force_n
     fingers = []
     props = ProximityProperties()
     props.AddProperty("material", "coulomb_friction", CoulombFriction(pad_mu, pad_mu))
-    props.AddProperty("material", "point_contact_stiffness", 2e5)
+    props.AddProperty("material", "point_contact_stiffness", 1e6)
     props.AddProperty("material", "hunt_crossley_dissipation", 20.0)
     px, py, pz = g.palm_size_m
     plant.RegisterCollisionGeometry(palm, RigidTransform([0, 0, g.palm_face_z_m - pz / 2]),
@@ -646,7 +646,7 @@ def _add_gripper(plant, X_WG, pre_open: float, gripper: GripperGeometry, force_n
     a.set_controller_gains(PdControllerGains(p=4000.0, d=200.0))
     for j in fingers:
         a = plant.AddJointActuator(j.name(), j, force_n)
-        a.set_controller_gains(PdControllerGains(p=5000.0, d=20.0))
+        a.set_controller_gains(PdControllerGains(p=5000.0, d=60.0))
     plant.mutable_gravity_field().set_enabled(inst, False)
     return inst, lift, fingers
 
@@ -654,12 +654,17 @@ def _add_gripper(plant, X_WG, pre_open: float, gripper: GripperGeometry, force_n
 def simulate_grasp(objects, grasp: Grasp3D, table_z: float = 0.0, gripper: GripperGeometry = WSG50,
                    force_n: float = 40.0, lift_m: float = 0.15, time_step_s: float = 0.001,
                    object_mu: float = 0.5, pad_mu: float = 1.0, approach_m: float = 0.10,
-                   meshcat=None) -> TrialResult:
+                   close_speed_m_s: float = 0.1, near_rigid_threshold: float = 0.0,
+                   min_mass_kg: float = 0.1,
+                   meshcat=None, trace: list | None = None) -> TrialResult:
     """Descend a free-floating WSG along z_G onto ``grasp`` (fingers at its pre-grasp opening),
     close it with ``force_n``, then lift by ``lift_m``.
 
     The object counts as held if it rose by at least 60 % of ``lift_m`` and stays between the
-    fingers. Every other object of the scene is present (they may be disturbed).
+    fingers. Every other object of the scene is present (they may be disturbed). Point contact,
+    SAP at 1 ms; objects lighter than ``min_mass_kg`` are simulated at that mass (SAP softens the
+    contact of very light bodies so much that 40 N fingers sink centimetres into a 20 g object;
+    a heavier object is the harder test for slipping, so this is conservative for holding).
     """
     from pydrake.geometry import Box, ProximityProperties
     from pydrake.math import RigidTransform
@@ -672,14 +677,18 @@ def simulate_grasp(objects, grasp: Grasp3D, table_z: float = 0.0, gripper: Gripp
     plant.set_discrete_contact_approximation(
         __import__("pydrake.multibody.plant", fromlist=["DiscreteContactApproximation"])
         .DiscreteContactApproximation.kSap)
+    # light objects (20 g) would otherwise get SAP's "near rigid" softened contact and the fingers
+    # sink through them; disable it so contact stiffness is what the materials say
+    plant.set_sap_near_rigid_threshold(near_rigid_threshold)
     props = ProximityProperties()
     props.AddProperty("material", "coulomb_friction", CoulombFriction(object_mu, object_mu))
+    props.AddProperty("material", "point_contact_stiffness", 1e6)
     plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, table_z - 0.05]),
                                     Box(2.0, 2.0, 0.1), "table", props)
     bodies = []
     target = None
     for i, (spec, X_WO) in enumerate(objects):
-        body, X = _add_object(plant, spec, X_WO, object_mu, f"obj{i}_{int(spec.object_id)}")
+        body, X = _add_object(plant, spec, X_WO, object_mu, f"obj{i}_{int(spec.object_id)}", min_mass_kg)
         bodies.append((body, X))
         if int(spec.object_id) == int(grasp.object_id):
             target = body
@@ -699,8 +708,11 @@ def simulate_grasp(objects, grasp: Grasp3D, table_z: float = 0.0, gripper: Gripp
         j.set_translation(pctx, half)
     port = plant.get_desired_state_input_port(inst)
     # actuator order = order added: lift, right, left
-    def command(z: float, finger_q: float):
-        port.FixValue(pctx, np.array([z, finger_q, finger_q, 0.0, 0.0, 0.0]))
+    def command(z: float, finger_q: float, finger_v: float = 0.0):
+        port.FixValue(pctx, np.array([z, finger_q, finger_q, 0.0, finger_v, finger_v]))
+        if trace is not None and target is not None:
+            trace.append((round(pctx.get_time(), 3), np.round(plant.EvalBodyPoseInWorld(pctx, target).translation(), 4),
+                          round(lift.get_translation(pctx), 4), [round(j.get_translation(pctx), 4) for j in fingers]))
     z0 = plant.EvalBodyPoseInWorld(pctx, target).translation()[2] if target is not None else 0.0
     # descend from approach_m above the grasp (so a colliding label really collides), close, lift
     lift.set_translation(pctx, approach_m)
@@ -713,8 +725,15 @@ def simulate_grasp(objects, grasp: Grasp3D, table_z: float = 0.0, gripper: Gripp
         sim.AdvanceTo(t)
     t += 0.1
     sim.AdvanceTo(t)
-    command(0.0, 0.0)
-    t += 0.35
+    # close at a finger speed like the real gripper's (each finger at close_speed_m_s); once a
+    # finger touches, the position error grows until the force limit holds the object
+    q = half
+    while q > 0:
+        q = max(0.0, q - close_speed_m_s * 0.01)
+        command(0.0, q, -close_speed_m_s if q > 0 else 0.0)
+        t += 0.01
+        sim.AdvanceTo(t)
+    t += 0.15
     sim.AdvanceTo(t)
     for k in range(1, 21):
         command(lift_m * k / 20, 0.0)
