@@ -59,7 +59,7 @@ class LabellerParams:
     mu: float = 0.5                      # friction coefficient for the antipodal cone
     approach_margin_m: float = 0.008     # pre-grasp clearance per side beyond the contact
     draw_margin_m: float = 0.005         # extra per side on the drawn rectangle's opening
-    tip_clearance_m: float = 0.005       # finger tips stay this far above the table
+    tip_clearance_m: float = 0.003       # finger tips stay this far above the table (= backprojection)
     pad_below_top_m: float = 0.005       # pad centre at least this far below the object's top
     min_width_m: float = 0.004
     min_contact_above_tip_m: float = 0.001  # contact patch centre at least this far above the tips

@@ -39,6 +39,13 @@ __all__ = [
 ]
 
 DEFAULT_MU_STATIC = 1.0
+# Point-contact stiffness of every object piece (N/m). Without it Drake derives one from the
+# plant's penetration allowance and a light body's mass: a few kN/m, so 40 N fingers sank 2 mm
+# and more into the glasses' rim, the contact normal turned vertical and the pads rode up over
+# it (and the bowl wall tilted in the pads). Contact with the table (no explicit stiffness, the
+# harmonic mean is dominated by the softer side) is unchanged; gripper pads (models/wsg50.sdf)
+# carry the same value, so pad-object contact is ~1e5 N/m.
+POINT_CONTACT_STIFFNESS_N_M = 2e5
 DEFAULT_MU_DYNAMIC = 0.9
 HOUSEHOLD_ID_BASE = 1        # household ids 1..99
 USER_ID_BASE = 100           # user meshes 100..999
@@ -846,7 +853,7 @@ def write_object_sdf(spec: ObjectSpec, cache_dir: Path | None = None,
     """Write (once, cached by content) the OBJ files and a model SDF; return the SDF's folder."""
     root = Path(cache_dir) if cache_dir is not None else cache_root()
     key = hashlib.sha256(f"{spec.content_hash()}|{spec.rgba}|{mu_static}|{mu_dynamic}|"
-                         f"{hydroelastic_modulus}".encode()).hexdigest()[:20]
+                         f"{hydroelastic_modulus}|{POINT_CONTACT_STIFFNESS_N_M}".encode()).hexdigest()[:20]
     d = root / "sdf" / f"{spec.short_name.replace('/', '_')}-{key}"
     sdf = d / "model.sdf"
     if sdf.exists():
@@ -867,7 +874,8 @@ def write_object_sdf(spec: ObjectSpec, cache_dir: Path | None = None,
         <geometry><mesh><uri>collision_{i:03d}.obj</uri><drake:declare_convex/></mesh></geometry>
         <drake:proximity_properties>
           <drake:mu_static>{mu_static:g}</drake:mu_static>
-          <drake:mu_dynamic>{mu_dynamic:g}</drake:mu_dynamic>{hydro}
+          <drake:mu_dynamic>{mu_dynamic:g}</drake:mu_dynamic>
+          <drake:point_contact_stiffness>{POINT_CONTACT_STIFFNESS_N_M:g}</drake:point_contact_stiffness>{hydro}
         </drake:proximity_properties>
       </collision>""" for i in range(len(spec.collision_pieces)))
     text = f"""<?xml version="1.0"?>

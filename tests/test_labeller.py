@@ -137,3 +137,21 @@ def test_free_floating_gripper_holds_positives_and_drops_negatives(box_labels):
     assert negs
     for g in negs:
         assert not L.simulate_grasp([(spec, X)], g).held
+
+
+def test_flat_glasses_have_positives_at_the_arms_tip_clearance():
+    """Lying flat the glasses are 7 mm tall (rims) / 13.5 mm (temples): with the finger tips at the
+    back-projection's clearance above the table (3 mm) the rims are graspable from outside; at 5 mm
+    the contact patch sat on the tips and nearly every placement had no positive."""
+    from planning.backprojection import BackprojectionParams
+    from station.objects import household_object
+
+    assert L.LabellerParams().tip_clearance_m == pytest.approx(BackprojectionParams().tip_clearance_m)
+    spec = household_object("glasses")
+    X = np.eye(4)
+    X[:3, 3] = [0.55, 0.0, -spec.visual_mesh.bounds[0, 2]]
+    labels = L.label_objects_3d([(spec, X)], WSG50, np.random.default_rng(0))
+    grasps = labels.objects[0].grasps
+    assert len(grasps) >= 5
+    for g in grasps:  # the tips stay above the table by the clearance
+        assert g.X_WG[2, 3] - WSG50.tip_depth_m >= L.LabellerParams().tip_clearance_m - 1e-9

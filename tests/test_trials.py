@@ -61,3 +61,24 @@ def test_summary_layout():
     assert s["table"][-1]["top1 detected %"] == 75.0
     assert s["failures"]["slipped"] == 1 and s["failures"]["missed"] == 1
     assert abs(s["timing"]["wall_over_sim"] - 5.0 / 6.0) < 1e-12
+
+
+def test_label_source_picks_a_labelled_grasp_deterministically():
+    from types import SimpleNamespace
+
+    from perception.grasp import Grasp
+    from station.trials import LabelGraspSource, summarize_validation
+
+    pos = [Grasp((10.0 + i, 20.0), 0.0, 30.0, 10.0, 1.0, 1) for i in range(5)]
+    neg = [Grasp((50.0, 20.0 + i), 90.0, 30.0, 10.0, 0.0, 1) for i in range(3)]
+    ol = SimpleNamespace(positives=pos, negatives=neg,
+                         negative_grasps=[SimpleNamespace(reason=r) for r in ("collision", "too_wide", "off_object")])
+    obs = SimpleNamespace(extra={"labels": SimpleNamespace(objects=[ol]), "seed": 7})
+    a, b = LabelGraspSource(False), LabelGraspSource(True)
+    assert a.grasps(obs)[0] in pos and a.last_reason == "ok"
+    assert b.grasps(obs)[0] in neg and b.last_reason in ("collision", "too_wide", "off_object")
+    assert a.grasps(obs) == LabelGraspSource(False).grasps(obs)          # seeded by the trial
+    s = summarize_validation([
+        {"object_name": "household/x", "label": "positive", "label_reason": "ok", "reason": "success", "success": True},
+        {"object_name": "household/x", "label": "negative", "label_reason": "collision", "reason": "collision", "success": False}])
+    assert s["table"][-1]["positives lifted %"] == 100.0 and s["table"][-1]["negatives lifted %"] == 0.0
