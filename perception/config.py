@@ -81,6 +81,11 @@ class DetectorConfig:
     box_positive_fraction: float = 0.25
     box_score_thresh: float = 0.01          # candidates below this score are dropped
     box_nms_thresh: float = 0.3             # per-class NMS (paper)
+    # null-class rule at decoding: "best" (paper): a proposal is rejected when class 0 is its most
+    # probable class; "total": rejected when p(null) > 1/2, i.e. null against all angle classes
+    # together (angle = the best angle class, score = 1 - p(null)). A decoding choice only: the
+    # same weights serve both (Detector.from_pretrained(..., overrides={"null_rule": "total"})).
+    null_rule: str = "best"
     detections_per_img: int = 100
 
     def __post_init__(self) -> None:
@@ -90,6 +95,8 @@ class DetectorConfig:
             raise ValueError(f"backbone must be one of {BACKBONES}, got {self.backbone!r}")
         if self.depth_norm not in DEPTH_NORMS:
             raise ValueError(f"depth_norm must be one of {DEPTH_NORMS}, got {self.depth_norm!r}")
+        if self.null_rule not in ("best", "total"):
+            raise ValueError(f"null_rule must be 'best' or 'total', got {self.null_rule!r}")
         if len(self.anchor_sizes) != 3 or len(self.aspect_ratios) != 3:
             raise ValueError("the grasp proposal network uses 3 scales x 3 aspect ratios")
         if self.num_angle_classes < 2:

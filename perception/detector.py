@@ -89,9 +89,11 @@ class Detector:
 
     @classmethod
     def from_pretrained(cls, path: str | Path | None = None, preset: str | None = None,
-                        device: str = "cpu", num_threads: int | None = None) -> "Detector":
+                        device: str = "cpu", num_threads: int | None = None,
+                        overrides: dict | None = None) -> "Detector":
         """Load a checkpoint (default: models/detector/default.pt). ``preset``, if given, must match
-        the checkpoint's preset."""
+        the checkpoint's preset. ``overrides``: decoding-time config fields only (null_rule,
+        box_score_thresh, box_nms_thresh, detections_per_img, rpn_post_nms_top_n_test, ...)."""
         path = Path(path) if path is not None else DEFAULT_WEIGHTS
         ck = load_checkpoint(path)
         try:
@@ -101,6 +103,14 @@ class Detector:
         if preset is not None and cfg.name != preset:
             raise CheckpointError(f"{path} holds a {cfg.name!r} detector, not the requested {preset!r} preset")
         cfg = cfg.replace(backbone_checkpoint=None)  # weights come from the checkpoint
+        if overrides:
+            fixed = {"backbone", "backbone_widths", "backbone_blocks", "input_mode", "num_angle_classes",
+                     "head", "head_reduce_channels", "head_hidden", "anchor_sizes", "aspect_ratios",
+                     "roi_output_size", "input_size", "crop_xywh"}
+            bad = fixed & set(overrides)
+            if bad:
+                raise ValueError(f"cannot override {sorted(bad)} of a trained network")
+            cfg = cfg.replace(**overrides)
         model = build_model(cfg)
         sd = {k: v.float() if v.is_floating_point() else v for k, v in ck["state_dict"].items()}
         try:

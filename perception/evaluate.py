@@ -215,6 +215,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-images", type=int, default=None)
     p.add_argument("--out", default=None, help="directory for eval.json + miss_rate_vs_fppi.png")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--null-rule", default=None, choices=("best", "total"),
+                   help="decoding: reject a proposal when null is its best class (best, the paper's) or "
+                        "when p(null) > 1/2 (total); default: the checkpoint's")
     return p
 
 
@@ -222,13 +225,15 @@ def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     from perception.datasets import open_dataset
     from perception.detector import Detector
-    det = Detector.from_pretrained(args.weights, num_threads=args.threads)
+    det = Detector.from_pretrained(args.weights, num_threads=args.threads,
+                                   overrides={"null_rule": args.null_rule} if args.null_rule else None)
     kw = {"object_map": args.object_map} if args.format == "cornell" and args.object_map else {}
     ds = open_dataset(args.data, args.format, args.split, args.part, **kw)
     print(f"evaluating {det.cfg.name} detector on {len(ds)} {args.split}-wise {args.part} images of {args.data}")
     res = evaluate(det, ds, args.max_images)
     res.update({"weights": str(args.weights or "models/detector/default.pt"), "data": str(args.data),
-                "format": args.format, "split": args.split, "part": args.part, "preset": det.cfg.name})
+                "format": args.format, "split": args.split, "part": args.part, "preset": det.cfg.name,
+                "null_rule": det.cfg.null_rule})
     out = Path(args.out) if args.out else None
     report(res, out, f"{det.cfg.name} detector, {args.split}-wise {args.part} split")
     return 0

@@ -210,3 +210,17 @@ def test_detect_cli_draws_and_bench_runs(small_det, toy, tmp_path):
     assert bench_main(["--weights", str(w), "--data", str(toy), "--images", "3", "--paper-images", "0",
                        "--threads", "1", "--json", str(j)]) == 0
     assert json.loads(j.read_text())["rows"][0]["images"] == 3
+
+
+def test_null_rule_total_keeps_spread_angle_mass(small_det):
+    import copy
+    heads = copy.deepcopy(small_det.model.roi_heads)
+    props = [torch.tensor([[10.0, 10.0, 50.0, 30.0]])]
+    logits = torch.full((1, 20), 0.0)
+    logits[0, 0] = 2.0          # p(null) ~ 0.28: best single class, but < the 19 angle classes together
+    logits[0, 5] = 0.5
+    _, _, labels = heads.postprocess_detections(logits, torch.zeros(1, 80), props, [(160, 160)])
+    assert labels[0].numel() == 0                       # paper rule: rejected
+    heads.null_rule = "total"
+    _, scores, labels = heads.postprocess_detections(logits, torch.zeros(1, 80), props, [(160, 160)])
+    assert labels[0].tolist() == [5] and 0.7 < float(scores[0][0]) < 0.75

@@ -35,9 +35,10 @@ from perception.model.backbone import build_backbone
 class GraspRoIHeads(RoIHeads):
     """RoIHeads whose decoding rejects a proposal when its best class is the null class."""
 
-    def __init__(self, *args, num_angle_classes: int = 19, **kwargs):
+    def __init__(self, *args, num_angle_classes: int = 19, null_rule: str = "best", **kwargs):
         super().__init__(*args, **kwargs)
         self.num_angle_classes = num_angle_classes
+        self.null_rule = null_rule
 
     def postprocess_detections(self, class_logits, box_regression, proposals, image_shapes):
         num_classes = class_logits.shape[-1]
@@ -47,8 +48,14 @@ class GraspRoIHeads(RoIHeads):
         all_boxes, all_scores, all_labels = [], [], []
         for boxes, scores, shape in zip(pred_boxes.split(boxes_per_image, 0),
                                         pred_scores.split(boxes_per_image, 0), image_shapes):
-            best_score, best = scores.max(dim=1)
-            keep = (best != 0) & (best_score > self.score_thresh)
+            if self.null_rule == "total":
+                _, best = scores[:, 1:].max(dim=1)
+                best = best + 1
+                best_score = 1.0 - scores[:, 0]
+                keep = (scores[:, 0] < 0.5) & (best_score > self.score_thresh)
+            else:
+                best_score, best = scores.max(dim=1)
+                keep = (best != 0) & (best_score > self.score_thresh)
             idx = torch.where(keep)[0]
             labels = best[idx]
             sc = best_score[idx]
@@ -130,7 +137,8 @@ class GraspRCNN(nn.Module):
             batch_size_per_image=cfg.box_batch_size_per_image,
             positive_fraction=cfg.box_positive_fraction, bbox_reg_weights=None,
             score_thresh=cfg.box_score_thresh, nms_thresh=cfg.box_nms_thresh,
-            detections_per_img=cfg.detections_per_img, num_angle_classes=cfg.num_angle_classes)
+            detections_per_img=cfg.detections_per_img, num_angle_classes=cfg.num_angle_classes,
+            null_rule=cfg.null_rule)
 
     def forward(self, images: torch.Tensor, targets: list[dict] | None = None):
         """images: uint8/float (B, C, H, W) 0..255. Training: dict of losses; eval: list of dicts
