@@ -48,7 +48,7 @@ class BackprojectionParams:
     min_object_height_m: float = 0.004  # above the table = object (scissors are 7.8 mm tall)
     grasp_depth_m: float = 0.025       # pad centre below the object's top surface
     max_grasp_fraction: float = 0.6    # ... but at most this fraction of the object's height
-    finger_landing: bool = False       # lift the grasp so each finger tip clears its footprint (off: worse on the bowl rim in simulation)
+    finger_landing: bool = True        # lift the grasp so each finger tip clears its footprint (the bowl: the inner tip no longer lands on the curved inside)
     thin_extent_m: float = 0.0         # narrower than this along the closing axis = a thin part
     thin_grasp_depth_m: float = 0.008  # ... grasped this far below its top
     tip_clearance_m: float = 0.003     # finger tips stay this far above the table (flat objects)

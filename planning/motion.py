@@ -77,7 +77,10 @@ class MotionParams:
     ik_position_tol_m: float = 0.001
     ik_rotation_tol_rad: float = math.radians(1.0)
     check_lift: bool = True
-    grip_width_m: float = 0.0            # width command when closed (force-limited)
+    grip_width_m: float = -0.04          # width command when closed, below zero: the WSG controller
+                                         # grips with 200 N/m x (width - command) up to the force limit,
+                                         # so a 0 command gave ~2 N on the bowl wall (fingers stalled at
+                                         # 12 mm) and it slipped; -0.20 (40 N) squeezed the glasses out
 
 
 class ArmModel:
