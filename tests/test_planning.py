@@ -112,7 +112,8 @@ def test_pose_round_trip():
     box = (0.40, 0.60, -0.10, 0.10, 0.04)   # a wide slab: every grasp below lands on its top
     depth = render_boxes(X_WC, [box])
     params = BackprojectionParams(opening_margin_frac=0.0, opening_margin_m=0.0,
-                                  finger_clearance_m=0.0, scan_factor=0.0, grasp_depth_m=0.0)
+                                  finger_clearance_m=0.0, scan_factor=0.0, grasp_depth_m=0.0,
+                                  finger_landing=False)  # the slab is under the fingers: geometry only
     for k, (x, y, yaw, opening) in enumerate([(0.5, 0.0, 0.0, 0.05), (0.45, -0.05, 1.0, 0.08),
                                               (0.55, 0.06, -2.2, 0.03)]):
         X = np.eye(4)
