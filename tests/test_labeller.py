@@ -60,7 +60,7 @@ def test_box_grasps_spread_and_clear_the_table(box_labels):
     for g in labels.objects[0].grasps:
         for lo, hi in L.finger_boxes_G(g.pregrasp_opening_m):
             corners = L._box_corners(lo, hi) @ g.X_WG[:3, :3].T + g.X_WG[:3, 3]
-            assert corners[:, 2].min() >= 0.005 - 1e-9        # tips >= 5 mm above the table
+            assert corners[:, 2].min() >= L.LabellerParams().tip_clearance_m - 1e-9  # tips clear the table
         # pads overlap the box (top at 4 cm)
         assert g.X_WG[2, 3] - WSG50.tip_depth_m < 0.04
 
