@@ -581,8 +581,7 @@ def run_closed_loop_trial(env: ClosedLoopPickEnvironment, obj_index: int = 0, tr
     from perception.grasp import is_correct
     from planning.gripper import WSG50
     from station.oracle import label_scene
-    from station.trials import (LIFT_TARGET_M, TABLE_Z, TrialResult, _angle_between, between_fingers,
-                                trial_seed)
+    from station.trials import TABLE_Z, TrialResult, judge_pick, trial_seed
 
     if source is not None:
         env.set_source(source, source_name)
@@ -654,40 +653,13 @@ def run_closed_loop_trial(env: ClosedLoopPickEnvironment, obj_index: int = 0, tr
 
         # ---- the FSM plays the plan; the judge looks at the keyframes
         sim_t0 = rec.t_start
-        kt = plan.keyframe_times
-        X0, _, _ = env.object_state(context, obj)
 
         def advance(t_rel):
             simulator.AdvanceTo(sim_t0 + t_rel)
             if time.perf_counter() > deadline:
                 raise TimeoutError(f"trial ran past {wall_limit_s:.0f} s wall time")
 
-        advance(kt["grasp"])
-        X1, _, _ = env.object_state(context, obj)
-        disp = float(np.linalg.norm(X1[:3, 3] - X0[:3, 3]))
-        turn = _angle_between(X0[:3, :3], X1[:3, :3])
-        res.displacement_before_close_m = disp
-        pushed = disp > 0.02 or turn > 20.0
-        advance(kt["lifted"])
-        _, z_lift, _ = env.object_state(context, obj)
-        advance(plan.duration_s)
-        _, z_end, p_G = env.object_state(context, obj)
-        width = env.finger_opening(context)
-        res.lift_height_m = z_end - TABLE_Z
-        res.final_opening_m = width
-        held = between_fingers(p_G, width, WSG50)
-        if z_end - TABLE_Z >= LIFT_TARGET_M and held:
-            res.success, res.reason = True, "success"
-        elif pushed:
-            res.reason = "collision"
-            res.message = f"object pushed {100 * disp:.1f} cm / {turn:.0f} deg before closing"
-        elif z_lift - TABLE_Z < 0.02:
-            res.reason = "missed"
-            res.message = f"object not lifted (fingers at {1000 * width:.1f} mm)"
-        else:
-            res.reason = "slipped"
-            res.message = (f"lifted to {100 * (z_lift - TABLE_Z):.1f} cm, after the hold "
-                           f"{100 * (z_end - TABLE_Z):.1f} cm, held={held}")
+        judge_pick(env, context, obj, plan, advance, res)
         return res
     except TimeoutError as e:
         res.reason, res.message = "timeout", str(e)

@@ -37,6 +37,7 @@ import numpy as np
 
 from perception.grasp import Grasp, is_correct
 from perception.reporting import print_table, write_json
+from planning.gripper import WSG50
 
 REASONS = ("success", "no_grasp", "unreachable", "missed", "slipped", "collision", "timeout", "error")
 LIFT_TARGET_M = 0.10
@@ -169,6 +170,42 @@ def _angle_between(R1: np.ndarray, R2: np.ndarray) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
+def judge_pick(env, context, obj, plan, advance, res: TrialResult) -> None:
+    """Play a pick out to its end and judge it (the one judge of open- and closed-loop trials).
+
+    ``advance(t_rel)`` runs the simulator to ``t_rel`` seconds after the plan's start. Fills
+    ``res``: success, reason (collision / missed / slipped), message, lift height, final opening.
+    """
+    kt = plan.keyframe_times
+    X0, _, _ = env.object_state(context, obj)
+    advance(kt["grasp"])
+    X1, _, _ = env.object_state(context, obj)
+    disp = float(np.linalg.norm(X1[:3, 3] - X0[:3, 3]))
+    turn = _angle_between(X0[:3, :3], X1[:3, :3])
+    res.displacement_before_close_m = disp
+    pushed = disp > 0.02 or turn > 20.0
+    advance(kt["lifted"])
+    _, z_lift, _ = env.object_state(context, obj)
+    advance(plan.duration_s)
+    _, z_end, p_G = env.object_state(context, obj)
+    width = env.finger_opening(context)
+    res.lift_height_m = z_end - TABLE_Z
+    res.final_opening_m = width
+    held = between_fingers(p_G, width, WSG50)
+    if z_end - TABLE_Z >= LIFT_TARGET_M and held:
+        res.success, res.reason = True, "success"
+    elif pushed:
+        res.reason = "collision"
+        res.message = f"object pushed {100 * disp:.1f} cm / {turn:.0f} deg before closing"
+    elif z_lift - TABLE_Z < 0.02:
+        res.reason = "missed"
+        res.message = f"object not lifted (fingers at {1000 * width:.1f} mm)"
+    else:
+        res.reason = "slipped"
+        res.message = (f"lifted to {100 * (z_lift - TABLE_Z):.1f} cm, after the hold "
+                       f"{100 * (z_end - TABLE_Z):.1f} cm, held={held}")
+
+
 # ---------------------------------------------------------------------- one trial
 def run_trial(env: PickEnvironment, source, obj_index: int, trial: int, seed: int,
               policy: str = "top1", source_name: str = "oracle", wall_limit_s: float = 120.0,
@@ -176,7 +213,6 @@ def run_trial(env: PickEnvironment, source, obj_index: int, trial: int, seed: in
     """One seeded pick trial of ``env.station.objects[obj_index]`` alone on the table."""
     from planning.backprojection import backproject_grasp
     from planning.grasp_source import Observation
-    from planning.gripper import WSG50
     from planning.motion import plan_first_reachable
     from planning.selection import order_candidates
     from station import placement
@@ -249,40 +285,13 @@ def run_trial(env: PickEnvironment, source, obj_index: int, trial: int, seed: in
         # ---- execute
         sim_t0 = context.get_time()
         env.execute(plan, sim_t0)
-        kt = plan.keyframe_times
-        X0, z0, _ = env.object_state(context, obj)
 
         def advance(t_rel):
             simulator.AdvanceTo(sim_t0 + t_rel)
             if time.perf_counter() - w_start > wall_limit_s:
                 raise TimeoutError(f"trial ran past {wall_limit_s:.0f} s wall time")
 
-        advance(kt["grasp"])
-        X1, _, _ = env.object_state(context, obj)
-        disp = float(np.linalg.norm(X1[:3, 3] - X0[:3, 3]))
-        turn = _angle_between(X0[:3, :3], X1[:3, :3])
-        res.displacement_before_close_m = disp
-        pushed = disp > 0.02 or turn > 20.0
-        advance(kt["lifted"])
-        _, z_lift, _ = env.object_state(context, obj)
-        advance(plan.duration_s)
-        _, z_end, p_G = env.object_state(context, obj)
-        width = env.finger_opening(context)
-        res.lift_height_m = z_end - TABLE_Z
-        res.final_opening_m = width
-        held = between_fingers(p_G, width, WSG50)
-        if z_end - TABLE_Z >= LIFT_TARGET_M and held:
-            res.success, res.reason = True, "success"
-        elif pushed:
-            res.reason = "collision"
-            res.message = f"object pushed {100 * disp:.1f} cm / {turn:.0f} deg before closing"
-        elif z_lift - TABLE_Z < 0.02:
-            res.reason = "missed"
-            res.message = f"object not lifted (fingers at {1000 * width:.1f} mm)"
-        else:
-            res.reason = "slipped"
-            res.message = (f"lifted to {100 * (z_lift - TABLE_Z):.1f} cm, after the hold "
-                           f"{100 * (z_end - TABLE_Z):.1f} cm, held={held}")
+        judge_pick(env, context, obj, plan, advance, res)
         return res
     except TimeoutError as e:
         res.reason, res.message = "timeout", str(e)
