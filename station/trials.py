@@ -604,8 +604,10 @@ def _parser(prog="grasp-station pick") -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=10, help="placements per object (default 10)")
     p.add_argument("--policy", default="both", choices=("top1", "center", "both"))
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1, help="parallel processes (same results)")
-    p.add_argument("--json", default=None, help="write every trial and the summary here")
+    p.add_argument("--workers", type=int, default=None,
+                   help="parallel processes, same results (default: the CPU count, at most 4; "
+                        "1 with --meshcat / --record)")
+    p.add_argument("--json", default="out/pick.json", help="write every trial and the summary here (default out/pick.json)")
     p.add_argument("--config", default=None, help="StationConfig YAML")
     p.add_argument("--meshcat", action="store_true", help="watch in Meshcat (localhost, serial)")
     p.add_argument("--record", default=None, metavar="FILE.html",
@@ -621,6 +623,8 @@ def _parser(prog="grasp-station pick") -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.workers is None:
+        args.workers = 1 if (args.meshcat or args.record) else max(1, min(4, os.cpu_count() or 1))
     objects_arg = args.objects[0] if args.objects in (["household"], ["random"]) else args.objects
     config_dict = None
     if args.config:
