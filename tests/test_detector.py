@@ -224,3 +224,15 @@ def test_null_rule_total_keeps_spread_angle_mass(small_det):
     heads.null_rule = "total"
     _, scores, labels = heads.postprocess_detections(logits, torch.zeros(1, 80), props, [(160, 160)])
     assert labels[0].tolist() == [5] and 0.7 < float(scores[0][0]) < 0.75
+
+
+def test_shipped_weights_load_and_detect(toy):
+    from perception.detector import DEFAULT_WEIGHTS
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip("models/detector/default.pt not present")
+    det = Detector.from_pretrained()
+    assert det.cfg.name == "default" and det.cfg.null_rule == "best"
+    assert DEFAULT_WEIGHTS.stat().st_size < 30e6
+    s = open_dataset(toy, "ours", None, "all")[0]
+    grasps = det.detect(s.rgb, s.depth_m)
+    assert all(0 <= g.center_px[0] < 640 and 0 <= g.center_px[1] < 480 for g in grasps)
