@@ -66,3 +66,20 @@ def invert_pose(X_AB: np.ndarray) -> np.ndarray:
     X[:3, :3] = R.T
     X[:3, 3] = -R.T @ t
     return X
+
+
+def look_at(position, target, image_up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """X_WC of a camera at ``position`` looking at ``target``; ``image_up`` is the world direction
+    shown as "up" in the image (C: +x right, +y down, +z forward)."""
+    p = np.asarray(position, dtype=float)
+    z = np.asarray(target, dtype=float) - p
+    z /= np.linalg.norm(z)
+    up = np.asarray(image_up, dtype=float)
+    up = up - up.dot(z) * z
+    if np.linalg.norm(up) < 1e-9:
+        raise ValueError(f"image_up {tuple(image_up)} is parallel to the optical axis")
+    y = -up / np.linalg.norm(up)
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([np.cross(y, z), y, z])
+    X[:3, 3] = p
+    return X

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from perception.camera import CameraIntrinsics
+from perception.camera import CameraIntrinsics, look_at
 
 CONTACT_MODELS = ("point", "hydroelastic", "hydroelastic_with_fallback")
 CONTACT_APPROXIMATIONS = ("sap", "lagged", "similar", "tamsi")
@@ -106,19 +106,10 @@ class StationConfig:
     @property
     def X_WC(self) -> np.ndarray:
         """Camera pose (4x4) from position / target / image-up (C: +x right, +y down, +z forward)."""
-        p = np.asarray(self.camera_position)
-        z = np.asarray(self.camera_target) - p
-        z /= np.linalg.norm(z)
-        up = np.asarray(self.camera_image_up, dtype=float)
-        up = up - up.dot(z) * z
-        if np.linalg.norm(up) < 1e-9:
-            raise ValueError("StationConfig.camera_image_up must not be parallel to the optical axis")
-        y = -up / np.linalg.norm(up)
-        x = np.cross(y, z)
-        X = np.eye(4)
-        X[:3, :3] = np.column_stack([x, y, z])
-        X[:3, 3] = p
-        return X
+        try:
+            return look_at(self.camera_position, self.camera_target, self.camera_image_up)
+        except ValueError:
+            raise ValueError("StationConfig.camera_image_up must not be parallel to the optical axis") from None
 
     # ------------------------------------------------------------------ (de)serialisation
     @classmethod

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from perception.camera import CameraIntrinsics
+from perception.camera import CameraIntrinsics, look_at
 from perception.grasp import Grasp
 from planning.backprojection import backproject_grasp
 from planning.geometric import GeometricGraspSource
@@ -16,22 +16,6 @@ from planning.gripper import WSG50
 
 INTR = CameraIntrinsics()
 TABLE_Z = 0.0
-
-
-def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
-    """X_WC of a camera at ``eye`` looking at ``target`` (z_C forward, y_C down)."""
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up, float))
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, [1.0, 0.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    X = np.eye(4)
-    X[:3, :3] = np.column_stack([x, y, z])
-    X[:3, 3] = eye
-    return X
 
 
 def render(X_WC, boxes=(), cylinders=(), rings=(), intr=INTR, table_z=TABLE_Z) -> np.ndarray:
@@ -88,7 +72,7 @@ def obs(depth, X_WC) -> Observation:
 
 
 TOP = look_at([0.5, 0.0, 0.9], [0.5, 0.0, 0.0])
-TILTED = look_at([0.25, -0.35, 0.75], [0.52, 0.02, 0.0], up=(0.0, 0.0, -1.0))
+TILTED = look_at([0.25, -0.35, 0.75], [0.52, 0.02, 0.0], image_up=(0.0, 0.0, -1.0))
 # 4 cm (x) x 8 cm (y) x 6 cm box: both sides fit the 110 mm stroke, the short side is better.
 BOX = (0.48, 0.52, -0.04, 0.04, 0.06)
 
@@ -139,7 +123,7 @@ def test_lying_cylinder_is_grasped_across_its_axis():
 def test_ring_wider_than_the_stroke_is_grasped_by_its_wall():
     # A tape-roll-like ring: 11 cm across (over the 110 mm stroke), 2 cm wall, 3 cm high.
     xc, yc, ri, ro, h = 0.55, 0.0, 0.035, 0.055, 0.03
-    X_WC = look_at([0.55, 0.0, 0.8], [0.55, 0.0, 0.0], up=(1.0, 0.0, 0.0))   # the station's camera
+    X_WC = look_at([0.55, 0.0, 0.8], [0.55, 0.0, 0.0], image_up=(1.0, 0.0, 0.0))   # the station's camera
     depth = render(X_WC, rings=[(xc, yc, ri, ro, h)])
     gs = GeometricGraspSource(WSG50, seed=0).grasps(obs(depth, X_WC))
     assert len(gs) >= 3

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from perception.camera import CameraIntrinsics
+from perception.camera import CameraIntrinsics, look_at
 from perception.grasp import Grasp
 from planning.backprojection import (BackprojectionParams, backproject_grasp, estimate_table_z,
                                      project_grasp_pose, top_down_rotation)
@@ -16,22 +16,6 @@ from planning.selection import order_candidates, segment_objects
 
 INTR = CameraIntrinsics()
 TABLE_Z = 0.0
-
-
-def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
-    """X_WC of a camera at ``eye`` looking at ``target`` (z_C forward, y_C down)."""
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up, float))
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, [1.0, 0.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    X = np.eye(4)
-    X[:3, :3] = np.column_stack([x, y, z])
-    X[:3, 3] = eye
-    return X
 
 
 def render_boxes(X_WC, boxes, intr=INTR, table_z=TABLE_Z) -> np.ndarray:
@@ -87,7 +71,7 @@ def test_backprojection_known_answer_top_down_camera():
 
 
 def test_backprojection_tilted_camera_and_robust_to_holes():
-    X_WC = look_at([0.2, -0.35, 0.75], [0.55, 0.05, 0.0], up=(0.0, 0.0, -1.0))
+    X_WC = look_at([0.2, -0.35, 0.75], [0.55, 0.05, 0.0], image_up=(0.0, 0.0, -1.0))
     box = (0.52, 0.58, 0.02, 0.08, 0.06)
     depth = render_boxes(X_WC, [box])
     rng = np.random.default_rng(0)
@@ -108,7 +92,7 @@ def test_backprojection_tilted_camera_and_robust_to_holes():
 
 def test_pose_round_trip():
     """pose -> image rectangle -> pose, for several poses and a tilted camera."""
-    X_WC = look_at([0.1, 0.3, 0.8], [0.5, 0.0, 0.0], up=(0.0, 0.0, -1.0))
+    X_WC = look_at([0.1, 0.3, 0.8], [0.5, 0.0, 0.0], image_up=(0.0, 0.0, -1.0))
     box = (0.40, 0.60, -0.10, 0.10, 0.04)   # a wide slab: every grasp below lands on its top
     depth = render_boxes(X_WC, [box])
     params = BackprojectionParams(opening_margin_frac=0.0, opening_margin_m=0.0,
