@@ -125,22 +125,32 @@ def normalize_depth(depth_m: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
 
 
 def make_input(rgb: np.ndarray, depth_m: np.ndarray | None, cfg: DetectorConfig,
-               M: np.ndarray | None = None, border_rgb: int = 0) -> np.ndarray:
-    """Validated camera images -> network input (input_size, input_size, C) uint8."""
+               M: np.ndarray | None = None, border_rgb: int = 0, replicate_border: bool = False,
+               nan_as_missing: bool = False) -> np.ndarray:
+    """Validated camera images -> network input (input_size, input_size, C) uint8.
+
+    ``replicate_border`` (training augmentation): areas rotated in from outside the image repeat
+    the border (the table) instead of being black (RGB) / missing (depth), so the network never
+    learns "black corners" that inference never shows.
+    """
     rgb = validate_rgb(rgb)
     h, w = rgb.shape[:2]
     if M is None:
         M = base_transform(cfg, (w, h))
     size = (cfg.input_size, cfg.input_size)
-    img = cv2.warpAffine(rgb, M, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                         borderValue=(border_rgb,) * 3)
+    if replicate_border:
+        border = {"borderMode": cv2.BORDER_REPLICATE}
+        depth_border = border
+    else:
+        border = {"borderMode": cv2.BORDER_CONSTANT, "borderValue": (border_rgb,) * 3}
+        depth_border = {"borderMode": cv2.BORDER_CONSTANT, "borderValue": 0.0}
+    img = cv2.warpAffine(rgb, M, size, flags=cv2.INTER_LINEAR, **border)
     if cfg.input_mode == "rgb":
         return img
     if depth_m is None:
         raise InputError(f"input mode {cfg.input_mode!r} needs a depth image")
-    d = validate_depth(depth_m, (h, w))
-    dw = cv2.warpAffine(d, M, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
-                        borderValue=0.0)
+    d = validate_depth(depth_m, (h, w), nan_as_missing=nan_as_missing)
+    dw = cv2.warpAffine(d, M, size, flags=cv2.INTER_NEAREST, **depth_border)
     dn = normalize_depth(dw, cfg)
     if cfg.input_mode == "rgd":
         img = img.copy()

@@ -23,7 +23,8 @@ import numpy as np
 
 from perception.config import DetectorConfig
 from perception.grasp import Grasp, angle_to_class
-from perception.preprocess import angle_rotation_matrix, base_transform, compose, transform_grasps
+from perception.preprocess import (angle_rotation_matrix, base_transform, compose, make_input,
+                                   transform_grasps)
 
 
 @dataclass
@@ -181,7 +182,7 @@ class DetectionTrainSet:
         if rng is not None and self.augment.brightness > 0:
             f = rng.uniform(1 - self.augment.brightness, 1 + self.augment.brightness)
             rgb = np.clip(rgb.astype(np.float32) * f, 0, 255).astype(np.uint8)
-        arr = _make_input_replicate(rgb, s.depth_m, self.cfg, M)
+        arr = make_input(rgb, s.depth_m, self.cfg, M, replicate_border=True, nan_as_missing=True)
         grasps = grasps_in_input(s.grasps, M, self.cfg.input_size)
         target = grasps_to_target(grasps, self.cfg.num_angle_classes)
         if self.with_grasps:
@@ -189,26 +190,6 @@ class DetectionTrainSet:
             target["grasps"] = torch.tensor([[*g.center_px, g.angle_deg, g.opening_px, g.jaw_px] for g in grasps],
                                             dtype=torch.float32).reshape(-1, 5)
         return to_tensor(arr), target
-
-
-def _make_input_replicate(rgb, depth_m, cfg: DetectorConfig, M):
-    """make_input, but areas rotated in from outside the image replicate the border (table)
-    instead of black, so the network never learns 'black corners' that inference never shows."""
-    import cv2
-    from perception.preprocess import normalize_depth, validate_depth, validate_rgb
-    rgb = validate_rgb(rgb)
-    size = (cfg.input_size, cfg.input_size)
-    img = cv2.warpAffine(rgb, M, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    if cfg.input_mode == "rgb":
-        return img
-    d = validate_depth(depth_m, rgb.shape[:2], nan_as_missing=True)
-    dw = cv2.warpAffine(d, M, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-    dn = normalize_depth(dw, cfg)
-    if cfg.input_mode == "rgd":
-        img = img.copy()
-        img[..., 2] = dn
-        return img
-    return np.concatenate([img, dn[..., None]], axis=2)
 
 
 def collate(batch):
