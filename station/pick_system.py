@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import math
 import time
-import traceback
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -581,7 +580,7 @@ def run_closed_loop_trial(env: ClosedLoopPickEnvironment, obj_index: int = 0, tr
     from perception.grasp import is_correct
     from planning.gripper import WSG50
     from station.oracle import label_scene
-    from station.trials import TABLE_Z, TrialResult, judge_pick, trial_seed
+    from station.trials import TABLE_Z, TrialResult, judge_pick, record_failure, trial_seed
 
     if source is not None:
         env.set_source(source, source_name)
@@ -661,12 +660,8 @@ def run_closed_loop_trial(env: ClosedLoopPickEnvironment, obj_index: int = 0, tr
 
         judge_pick(env, context, obj, plan, advance, res)
         return res
-    except TimeoutError as e:
-        res.reason, res.message = "timeout", str(e)
-        return res
     except Exception as e:  # noqa: BLE001 - one bad trial must not end the run
-        res.reason = "error"
-        res.message = f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=4)}"
+        record_failure(res, e)
         return res
     finally:
         env.detector.extra = {}

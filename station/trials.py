@@ -170,6 +170,15 @@ def _angle_between(R1: np.ndarray, R2: np.ndarray) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
+def record_failure(res: TrialResult, e: Exception) -> None:
+    """A trial that raised: ``timeout`` for TimeoutError, else ``error`` with the traceback."""
+    if isinstance(e, TimeoutError):
+        res.reason, res.message = "timeout", str(e)
+    else:
+        res.reason = "error"
+        res.message = f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=4)}"
+
+
 def judge_pick(env, context, obj, plan, advance, res: TrialResult) -> None:
     """Play a pick out to its end and judge it (the one judge of open- and closed-loop trials).
 
@@ -293,12 +302,8 @@ def run_trial(env: PickEnvironment, source, obj_index: int, trial: int, seed: in
 
         judge_pick(env, context, obj, plan, advance, res)
         return res
-    except TimeoutError as e:
-        res.reason, res.message = "timeout", str(e)
-        return res
     except Exception as e:  # noqa: BLE001 - one bad trial must not end the run
-        res.reason = "error"
-        res.message = f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=4)}"
+        record_failure(res, e)
         return res
     finally:
         tm["wall_s"] = time.perf_counter() - w_start
