@@ -365,3 +365,15 @@ def test_export_onto_a_file_is_refused(capsys, tiny, tmp_path):
     rc = dataset_export.main(["--format", "cornell", "--src", str(root), "--out", str(f)])
     _one_line_error(capsys, rc, str(f), "is a file")
     assert _tree(tmp_path) == {"precious.txt": b"precious"}
+
+
+def test_export_sample_is_seeded_and_sized(tiny, tmp_path):
+    cfg, root, _ = tiny
+    a = export.export_cornell(root, tmp_path / "a", max_images=2, seed=3)
+    b = export.export_cornell(root, tmp_path / "b", max_images=2, seed=3)
+    assert a == b == 2
+    ia = (tmp_path / "a" / "export_index.txt").read_text()
+    assert ia == (tmp_path / "b" / "export_index.txt").read_text()
+    ids = [line.split()[1] for line in ia.splitlines()]
+    assert ids == sorted(ids)                                          # the sample keeps id order
+    assert export.sample_images([{"id": i} for i in range(5)], None, 0) == [{"id": i} for i in range(5)]

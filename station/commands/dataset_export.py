@@ -1,11 +1,19 @@
 """``grasp-station dataset export``: write a finished dataset in the Cornell or ivalab layout.
 
-    grasp-station dataset export --format cornell|ivalab --src DIR --out DIR2
+    grasp-station dataset export --format cornell|ivalab --src DIR --out DIR2 [--images 200 --seed 0]
 """
 
 from __future__ import annotations
 
-from station.commands.common import Parser, existing_dir, existing_file, output_dir, run
+from station.commands.common import (
+    Parser,
+    existing_dir,
+    existing_file,
+    non_negative_int,
+    output_dir,
+    positive_int,
+    run,
+)
 
 PROG = "grasp-station dataset export"
 
@@ -17,6 +25,9 @@ def parser() -> Parser:
     p.add_argument("--format", choices=FORMATS, required=True)
     p.add_argument("--src", required=True, help="a dataset folder written by 'grasp-station dataset'")
     p.add_argument("--out", required=True, help="the folder to write (created)")
+    p.add_argument("--images", type=positive_int, default=None,
+                   help="a seeded sample of this many images (default: all)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="the sample's seed (default 0)")
     return p
 
 
@@ -29,7 +40,7 @@ def main(argv: list[str]) -> int:
         src = existing_dir(a.src, "dataset folder")
         existing_file(src / "manifest.json", "dataset manifest (an unfinished dataset? re-run it)")
         dst = output_dir(a.out)
-        print(f"exported {export(a.format, src, dst)} images to {dst} ({a.format} layout)")
+        print(f"exported {export(a.format, src, dst, a.images, a.seed)} images to {dst} ({a.format} layout)")
         return 0
 
     return run(PROG, body)

@@ -18,13 +18,22 @@ IVALAB_SIZE = 227
 CORNELL_MAX_IMAGES = 10000                  # pcdNNNN: four digits
 
 
-def export(fmt: str, src: Path, dst: Path) -> int:
-    """Export ``src`` in layout ``fmt`` (one of FORMATS) to ``dst``; returns the image count."""
+def export(fmt: str, src: Path, dst: Path, max_images: int | None = None, seed: int = 0) -> int:
+    """Export ``src`` in layout ``fmt`` (one of FORMATS) to ``dst``; returns the image count.
+    ``max_images``: a seeded sample of that many images (in id order), for a small download."""
     if fmt == "cornell":
-        return export_cornell(src, dst)
+        return export_cornell(src, dst, max_images=max_images, seed=seed)
     if fmt == "ivalab":
-        return export_ivalab(src, dst)
+        return export_ivalab(src, dst, max_images=max_images, seed=seed)
     raise ValueError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
+
+
+def sample_images(images: list[dict], max_images: int | None, seed: int) -> list[dict]:
+    """``max_images`` of ``images`` drawn with ``seed`` (all when None or more), kept in order."""
+    if max_images is None or max_images >= len(images):
+        return list(images)
+    keep = np.random.default_rng(seed).choice(len(images), size=max_images, replace=False)
+    return [images[i] for i in sorted(keep)]
 
 
 def _corner_lines(grasps: list[Grasp]) -> str:
@@ -55,7 +64,8 @@ def rgd_image(rgb: np.ndarray, depth_mm: np.ndarray) -> np.ndarray:
     return out
 
 
-def export_cornell(src: Path, dst: Path, skip_empty: bool = True) -> int:
+def export_cornell(src: Path, dst: Path, skip_empty: bool = True, max_images: int | None = None,
+                   seed: int = 0) -> int:
     """Cornell layout: pcdNNNNr.png, pcdNNNNd.tiff (float32 metres, holes in-painted),
     pcdNNNNcpos.txt, pcdNNNNcneg.txt, z.txt (image -> primary object id) and
     export_index.txt (image number -> our image id)."""
@@ -63,7 +73,8 @@ def export_cornell(src: Path, dst: Path, skip_empty: bool = True) -> int:
     dst.mkdir(parents=True, exist_ok=True)
     n = 0
     index, zmap = [], []
-    for im in m["images"]:
+    chosen = [im for im in m["images"] if not skip_empty or im.get("object_ids", [1])]
+    for im in sample_images(chosen, max_images, seed):
         meta, rgb, depth_mm = files.load_sample(src, im["id"])
         if skip_empty and not meta["positives"]:
             continue
@@ -97,7 +108,8 @@ def _ivalab_affine() -> np.ndarray:
     return np.array([[s, 0, -x * s], [0, s, -y * s]], float)
 
 
-def export_ivalab(src: Path, dst: Path, split: str = "image") -> int:
+def export_ivalab(src: Path, dst: Path, split: str = "image", max_images: int | None = None,
+                  seed: int = 0) -> int:
     """Two ivalab layouts under ``dst``:
 
     * ``multiobject/``: the grasp_multiObject set's layout at full 640x480: ``rgbd/rgb_NNNN.png``,
@@ -115,7 +127,7 @@ def export_ivalab(src: Path, dst: Path, split: str = "image") -> int:
     x0, y0, cw, ch = IVALAB_CROP
     s = IVALAB_SIZE / cw
     n = 0
-    for im in m["images"]:
+    for im in sample_images(m["images"], max_images, seed):
         iid = im["id"]
         meta, rgb, depth_mm = files.load_sample(src, iid)
         pos = [Grasp.from_dict(g) for g in meta["positives"]]
