@@ -21,6 +21,10 @@ fields of :class:`TrainOptions`). The run, in small steps (:func:`setup_data`,
   restores model, optimiser, schedule, step and RNG and continues mid-epoch. The final weights
   are also written as an fp16 inference checkpoint ``model.pt``.
 * Final evaluation on the held-out part of the split -> ``eval_<split>/eval.json`` + plot.
+
+The loop serves other networks too: ``train(opts, command, network)`` with a :class:`Network`
+that says how that network is configured, built, checkpointed and evaluated (the default,
+:data:`DETECTOR`, is our detector; perception/peers/train.py describes GG-CNN and GR-ConvNet).
 """
 
 from __future__ import annotations
@@ -66,6 +70,7 @@ class TrainOptions:
     """What :func:`train` does; the fields are ``grasp-station train``'s options (same names)."""
 
     data: str | Path                        # dataset directory
+    model: str = "detector"                 # detector | ggcnn | grconvnet (perception/peers)
     format: str = "ours"                    # ours | cornell | ivalab
     preset: str = "default"                 # default | paper
     input_mode: str | None = None           # override the preset's input (ablation)
@@ -133,7 +138,8 @@ class TrainData:
     steps_per_epoch: int
 
 
-def setup_data(opts: TrainOptions, cfg: DetectorConfig) -> TrainData:
+def setup_data(opts: TrainOptions, cfg: DetectorConfig, train_set: Callable | None = None) -> TrainData:
+    """``train_set``: the training set's class, ``(base, cfg, augment, seed=)``; None: the detector's."""
     from perception.datasets import AugmentConfig, DetectionTrainSet
 
     try:
@@ -147,7 +153,7 @@ def setup_data(opts: TrainOptions, cfg: DetectorConfig) -> TrainData:
     if n == 0:
         raise TrainingInputError(f"no training images in {opts.data} ({opts.split}-wise train part)")
     aug = None if opts.no_augment else AugmentConfig()
-    train_set = DetectionTrainSet(base, cfg, aug, seed=opts.seed)
+    train_set = (train_set or DetectionTrainSet)(base, cfg, aug, seed=opts.seed)
     bs = min(opts.batch_size, n)
     return TrainData(train_set, n, bs, max(1, n // bs))
 
@@ -232,9 +238,11 @@ class Clock:
 TRAINING_STATE_KEYS = ("optimizer", "step", "total_steps", "elapsed_s", "torch_rng", "args")
 
 
-def load_training_state(path: Path) -> dict:
-    """A training checkpoint (``last.pt``), read with weights_only=True like every checkpoint."""
-    from perception.detector import load_checkpoint
+def load_training_state(path: Path, load_checkpoint: Callable | None = None) -> dict:
+    """A training checkpoint (``last.pt``), read with weights_only=True like every checkpoint
+    (``load_checkpoint``: the reader of its format; None: the detector's)."""
+    if load_checkpoint is None:
+        from perception.detector import load_checkpoint
 
     if not path.is_file():
         raise FileNotFoundError(f"--resume: no checkpoint {path}")
@@ -287,12 +295,15 @@ LOG_FIELDS = ["step", "epoch", "loss", "loss_objectness", "loss_rpn_box_reg", "l
 
 
 class TrainLog:
-    """``log.csv`` (appended on resume) and the progress line, averaged over a window of steps."""
+    """``log.csv`` (appended on resume) and the progress line, averaged over a window of steps.
+    A subclass for another network sets ``fields`` and :meth:`losses_text`."""
+
+    fields = LOG_FIELDS
 
     def __init__(self, path: Path, append: bool):
         new = not path.is_file() or not append
         self.file = open(path, "w" if new else "a", newline="")
-        self.writer = csv.DictWriter(self.file, fieldnames=LOG_FIELDS)
+        self.writer = csv.DictWriter(self.file, fieldnames=self.fields)
         if new:
             self.writer.writeheader()
         self.acc: dict[str, float] = {}
@@ -312,7 +323,7 @@ class TrainLog:
         row = {k: acc[k] / acc["_n"] for k in acc if k != "_n"}
         row.update(step=step, epoch=round(step / steps_per_epoch, 3), lr=lr, images_per_s=ips,
                    elapsed_s=clock.elapsed(now))
-        self.writer.writerow({k: row.get(k) for k in LOG_FIELDS})
+        self.writer.writerow({k: row.get(k) for k in self.fields})
         self.file.flush()
         total_steps = sched.total_steps
         if total_steps:
@@ -320,10 +331,13 @@ class TrainLog:
         else:
             eta = sched.minutes * 60 - clock.elapsed(now)
         print(f"step {step}/{total_steps or '?'} ep {row['epoch']:.2f} loss {row['loss']:.3f} "
-              f"(obj {row.get('loss_objectness', 0):.3f} rpn {row.get('loss_rpn_box_reg', 0):.3f} "
-              f"cls {row.get('loss_classifier', 0):.3f} box {row.get('loss_box_reg', 0):.3f}) "
+              f"{self.losses_text(row)} "
               f"lr {lr:.2e} {ips:.1f} img/s eta {eta / 60:.1f} min", flush=True)
         self.acc, self.win_t, self.win_imgs = {}, now, 0
+
+    def losses_text(self, row: dict) -> str:
+        return (f"(obj {row.get('loss_objectness', 0):.3f} rpn {row.get('loss_rpn_box_reg', 0):.3f} "
+                f"cls {row.get('loss_classifier', 0):.3f} box {row.get('loss_box_reg', 0):.3f})")
 
     def close(self) -> None:
         self.file.close()
@@ -331,10 +345,13 @@ class TrainLog:
 
 def save_training_checkpoint(path: Path, cfg: DetectorConfig, model: torch.nn.Module,
                              opt: torch.optim.Optimizer, step: int, total_steps: int | None,
-                             elapsed_s: float, opts: TrainOptions, final: bool = False) -> None:
+                             elapsed_s: float, opts: TrainOptions, final: bool = False,
+                             save_checkpoint: Callable | None = None) -> None:
     """Atomic ``last.pt``: weights, optimiser, schedule, step, RNG, options (plain values only,
-    so it loads with weights_only=True)."""
-    from perception.detector import save_checkpoint
+    so it loads with weights_only=True). ``save_checkpoint``: the writer of the network's
+    checkpoint format, ``(path, cfg, state_dict, meta, extra)``; None: the detector's."""
+    if save_checkpoint is None:
+        from perception.detector import save_checkpoint
 
     save_checkpoint(path, cfg, {k: v.detach().cpu() for k, v in model.state_dict().items()},
                     {"step": step, "final": final},
@@ -355,10 +372,11 @@ class PeriodicCheckpoint:
 
 
 # ---- evaluation ---------------------------------------------------------------------------------
-def evaluate_held_out(opts: TrainOptions, cfg: DetectorConfig, model_path: Path, out: Path) -> dict | None:
+def evaluate_held_out(opts: TrainOptions, cfg: DetectorConfig, model_path: Path, out: Path,
+                      load: Callable | None = None) -> dict | None:
     """The trained weights on the test part of the split -> ``out/eval_<split>/``; the summary's
-    numbers, or None without a held-out part."""
-    from perception.detector import Detector
+    numbers, or None without a held-out part. ``load``: ``(path, num_threads=) -> detector``;
+    None: ``Detector.from_pretrained``."""
     from perception.evaluate import evaluate, report
 
     try:
@@ -368,11 +386,39 @@ def evaluate_held_out(opts: TrainOptions, cfg: DetectorConfig, model_path: Path,
         return None
     if test is None or not len(test):
         return None
-    det = Detector.from_pretrained(model_path, num_threads=opts.threads)
+    if load is None:
+        from perception.detector import Detector
+        load = Detector.from_pretrained
+    det = load(model_path, num_threads=opts.threads)
     res = evaluate(det, test, opts.eval_max_images)
     res.update({"split": opts.split, "part": "test", "data": str(opts.data), "format": opts.format})
     report(res, out / f"eval_{opts.split}", f"{cfg.name} detector, {opts.split}-wise test split")
     return {k: v for k, v in res.items() if k not in ("fppi_curve", "per_object")}
+
+
+# ---- what differs between the networks trained here ---------------------------------------------
+def _inference_detector(model: torch.nn.Module, cfg: DetectorConfig, num_threads: int):
+    from perception.detector import Detector
+    return Detector(model, cfg, num_threads=num_threads)
+
+
+@dataclass(frozen=True)
+class Network:
+    """How :func:`train` configures, builds, checkpoints and evaluates the network it trains.
+    A ``None`` hook is the detector's (:data:`DETECTOR`)."""
+
+    models: tuple[str, ...] = ("detector",)          # the TrainOptions.model values it trains
+    config: Callable = model_config                  # (opts, state | None) -> config
+    build: Callable = build_training                 # (cfg, opts, device) -> (model, optimiser)
+    train_set: Callable | None = None                # (base, cfg, augment, seed=) -> training set
+    load_checkpoint: Callable | None = None          # path -> checked checkpoint dict
+    save_checkpoint: Callable | None = None          # (path, cfg, state_dict, meta, extra)
+    inference: Callable = _inference_detector        # (model, cfg, threads) -> .save(path, half=, meta=)
+    load_detector: Callable | None = None            # (path, num_threads=) -> a detector for evaluate
+    log: type = TrainLog
+
+
+DETECTOR = Network()
 
 
 # ---- the whole run ------------------------------------------------------------------------------
@@ -382,34 +428,37 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def train(opts: TrainOptions, command: str | None = None) -> dict:
+def train(opts: TrainOptions, command: str | None = None, network: Network | None = None) -> dict:
     """Train (or, with ``opts.resume``, continue) a detector into ``opts.out``; the summary.
 
     Every input is checked (the resume checkpoint, the data) before anything is written under
-    ``opts.out``. ``command``: the command line, stored in run.json and the checkpoint's meta."""
-    from perception.detector import Detector
-
+    ``opts.out``. ``command``: the command line, stored in run.json and the checkpoint's meta.
+    ``network``: what is trained (None: our detector, :data:`DETECTOR`)."""
+    net = network or DETECTOR
+    if opts.model not in net.models:
+        raise TrainingInputError(f"model {opts.model!r} is not trained by this loop "
+                                 f"({', '.join(net.models)}); GG-CNN / GR-ConvNet: perception.peers.train")
     torch.set_num_threads(opts.threads)
     import cv2
     cv2.setNumThreads(1)
     out = Path(opts.out)
     ckpt_path = out / "last.pt"
-    state = load_training_state(ckpt_path) if opts.resume else None
-    cfg = model_config(opts, state)
+    state = load_training_state(ckpt_path, net.load_checkpoint) if opts.resume else None
+    cfg = net.config(opts, state)
     if state is not None:
         print(f"resuming {ckpt_path} at step {state['step']}/{state['total_steps']}", flush=True)
 
     seed_everything(opts.seed)
-    data = setup_data(opts, cfg)
+    data = setup_data(opts, cfg, net.train_set)
     device = torch.device(opts.device)
-    model, opt = build_training(cfg, opts, device)
+    model, opt = net.build(cfg, opts, device)
     step, total_steps, elapsed0 = 0, planned_steps(opts, data.steps_per_epoch), 0.0
     if state is not None:
         step, total_steps, elapsed0, opts = restore(state, opts, model, opt, total_steps)
     sched = Schedule(opts.lr, opts.warmup, total_steps, opts.minutes)
 
     out.mkdir(parents=True, exist_ok=True)
-    log = TrainLog(out / "log.csv", append=state is not None)
+    log = net.log(out / "log.csv", append=state is not None)
     run_info = {"command": command, "args": opts.to_dict(), "config": cfg.to_dict(), "train_images": data.n,
                 "batch_size": data.batch_size, "steps_per_epoch": data.steps_per_epoch,
                 "torch_threads": opts.threads, "cpu_count": os.cpu_count(), "device": str(device)}
@@ -420,7 +469,8 @@ def train(opts: TrainOptions, command: str | None = None) -> dict:
     clock = Clock(elapsed0)
 
     def save(final: bool = False) -> None:
-        save_training_checkpoint(ckpt_path, cfg, model, opt, step, total_steps, clock.elapsed(), opts, final)
+        save_training_checkpoint(ckpt_path, cfg, model, opt, step, total_steps, clock.elapsed(), opts, final,
+                                 net.save_checkpoint)
 
     periodic = PeriodicCheckpoint(opts.ckpt_minutes, save)
     model.train()
@@ -442,12 +492,12 @@ def train(opts: TrainOptions, command: str | None = None) -> dict:
     wall = clock.elapsed()
     log.close()
 
-    det = Detector(model.cpu().eval(), cfg, num_threads=opts.threads)
+    det = net.inference(model.cpu().eval(), cfg, opts.threads)
     det.save(out / "model.pt", half=True, meta={"steps": step, "train_wall_s": wall,
                                                 "train_images": data.n, "command": command})
     summary = {**run_info, "steps": step, "epochs": step / data.steps_per_epoch, "wall_s": wall}
     if not opts.no_eval:
-        res = evaluate_held_out(opts, cfg, out / "model.pt", out)
+        res = evaluate_held_out(opts, cfg, out / "model.pt", out, net.load_detector)
         if res is not None:
             summary["eval"] = res
     write_json(out / "summary.json", summary)

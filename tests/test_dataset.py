@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from perception.grasp import Grasp
+from station import cli
 from station.commands import (
     bench_dataset,
     dataset_export,
@@ -377,3 +378,22 @@ def test_export_sample_is_seeded_and_sized(tiny, tmp_path):
     ids = [line.split()[1] for line in ia.splitlines()]
     assert ids == sorted(ids)                                          # the sample keeps id order
     assert export.sample_images([{"id": i} for i in range(5)], None, 0) == [{"id": i} for i in range(5)]
+
+
+def test_card_counts_classes_and_runs(tiny, capsys):
+    cfg, root, _ = tiny
+    m = json.loads((root / "manifest.json").read_text())
+    runs = json.loads((root / "generation_runs.json").read_text())
+    # the fixture's run first (other tests of this module resume the same folder after it)
+    assert runs[0]["written"] == 4 and runs[0]["command"] == "test" and runs[0]["wall_s"] > 0
+    classes = json.loads((root / "classes.json").read_text())
+    # every object of the manifest is counted once, and every positive label once
+    assert sum(c["instances_train"] + c["instances_test"] for c in classes) == len(m["objects"])
+    assert sum(c["positives"] for c in classes) == m["counts"]["positives"]
+    text = (root / "CARD.md").read_text()
+    assert "| images | scenes |" in text and f"| {m['counts']['images']} | 2 |" in text
+    assert all(f"| {c['class']} |" in text for c in classes)
+    # the sub-command rewrites it and can log an older run
+    assert cli.main(["dataset", "card", str(root), "--log-run", "60", "--workers", "2"]) == 0
+    assert len(json.loads((root / "generation_runs.json").read_text())) == len(runs) + 1
+    assert f"over {len(runs) + 1} run(s)" in (root / "CARD.md").read_text()

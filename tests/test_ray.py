@@ -36,7 +36,9 @@ def local_ray():
 
 
 def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+    """Every file but the generation log and the card (wall times: they differ run to run)."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name not in ("generation_runs.json", "CARD.md")}
 
 
 def _run_in(monkeypatch, where: Path, argv: list[str]) -> None:
@@ -51,7 +53,7 @@ def test_dataset_on_ray_writes_the_same_bytes(tmp_path, monkeypatch):
     _run_in(monkeypatch, tmp_path / "local", [*args, "--workers", "1"])
     _run_in(monkeypatch, tmp_path / "ray", [*args, "--ray", "local"])
     local, remote = _files(tmp_path / "local" / "data"), _files(tmp_path / "ray" / "data")
-    assert sorted(local) == sorted(remote) and len(local) == 4 * 4 + 1 + 1 + 4   # images, manifest, generator, splits
+    assert sorted(local) == sorted(remote) and len(local) == 4 * 4 + 1 + 1 + 4 + 1   # images, manifest, generator, splits, classes
     # the recorded command leaves out how the work was spread: every file is the same bytes
     assert "--workers" not in json.loads(local["manifest.json"])["command"]
     for name in local:

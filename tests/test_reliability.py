@@ -59,7 +59,9 @@ def _kill_when(args, cwd: Path, ready, done, rng: random.Random, timeout: float 
 
 
 def _tree(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+    """Every file but the card's wall times (generation_runs.json, CARD.md: they differ run to run)."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name not in ("generation_runs.json", "CARD.md")}
 
 
 # ---- (a) dataset ------------------------------------------------------------------------------

@@ -272,3 +272,26 @@ def test_missing_mesh_error_names_the_file(tmp_path, capsys):
     assert scene.main(["--objects", str(missing), "--count", "1", "--no-robot",
                        "--out", str(tmp_path / "o")]) == 2
     assert "no_such_mug.obj" in capsys.readouterr().err
+
+
+def test_a_scene_context_is_freed_when_dropped(robot_station):
+    """station_context / plant_context / new_scene must not make a context immortal: pydrake's
+    GetMyMutableContextFromRoot on a root context returns the same object kept alive by itself
+    (measured: 7.7 MB of RSS kept per scene before the fix)."""
+    import gc
+    import weakref
+
+    st = robot_station
+    ctx = st.diagram.CreateDefaultContext()
+    ref = weakref.ref(ctx)
+    st.station_context(ctx)
+    st.plant_context(ctx)
+    fix_default_inputs(st, ctx)
+    del ctx
+    gc.collect()
+    assert ref() is None
+    scene = new_scene(st, seed=0, settle_scene=False)
+    ref = weakref.ref(scene.context)
+    del scene
+    gc.collect()
+    assert ref() is None

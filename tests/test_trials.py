@@ -59,8 +59,9 @@ def test_summary_layout():
           fake("household/mouse", "top1", False, False, "missed")]
     s = summarize(rs)
     assert [row["object"] for row in s["table"]] == ["ball", "mouse", "average"]
-    assert s["table"][-1]["top1 physical %"] == 50.0
-    assert s["table"][-1]["top1 detected %"] == 75.0
+    assert s["table"][-1]["top1 physical"]["rate"] == 0.5
+    assert s["table"][-1]["top1 detected"]["rate"] == 0.75
+    assert s["table"][-1]["top1 physical"]["ci_low"] < 0.5 < s["table"][-1]["top1 physical"]["ci_high"]
     assert s["failures"]["slipped"] == 1 and s["failures"]["missed"] == 1
     assert abs(s["timing"]["wall_over_sim"] - 5.0 / 6.0) < 1e-12
 

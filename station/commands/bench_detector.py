@@ -2,6 +2,7 @@
 
     grasp-station bench detector [--images 50] [--paper-images 3] [--threads 1,2]
                                  [--backends torch,onnx] [--onnx F.onnx] [--json runs/bench/detector.json]
+                                 [--peers ggcnn,grconvnet]
 
 Time per image end to end (validation + crop/resize + RG-D + network + decoding to Grasp objects)
 and per stage (preprocess, backbone, proposals, heads, decoding: ``Detector.profile``), medians
@@ -11,6 +12,11 @@ in the same run (wall ms per stage, and the CPU ms of the process per image, whi
 processes sharing the cores disturb less); the onnx / torch speed ratio; and the paper preset
 (random init, torch) on fewer images (perception/detect.py ``benchmark``). Prints a table and
 writes ``--json`` atomically.
+
+``--peers``: GG-CNN / GR-ConvNet checkpoints or the shipped names ``ggcnn``, ``grconvnet`` (a random
+init of that network while its file is missing: the table says so), timed beside our detector (each
+backend) on one CPU thread, interleaved image by image on the same images, in a second table with
+the stages the networks share: preprocess, network, decoding (perception/peers/bench.py).
 """
 
 from __future__ import annotations
@@ -44,6 +50,14 @@ def thread_counts(text: str) -> list[int]:
     return counts
 
 
+def peer_list(text: str) -> list[str]:
+    """argparse type: comma-separated peer checkpoints or shipped names (ggcnn, grconvnet)."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected checkpoints or ggcnn / grconvnet, comma separated, got {text!r}")
+    return list(dict.fromkeys(names))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.split("\n")[0])
     p.add_argument("--weights", default=None, help="default-preset weights (default: shipped file)")
@@ -56,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="detector backends to time side by side, comma separated (default torch,onnx)")
     p.add_argument("--onnx", default=None, metavar="F.onnx",
                    help="ONNX export to time (default: the one cached beside the weights, made if missing)")
+    p.add_argument("--peers", type=peer_list, default=[], metavar="NAME_OR_FILE,...",
+                   help="also time GG-CNN / GR-ConvNet (checkpoints, or ggcnn, grconvnet) beside our "
+                        "detector on one thread, per stage")
     add_json(p, "runs/bench/detector.json")
     return p
 
@@ -96,6 +113,7 @@ def main(argv: list[str]) -> int:
                 load_checkpoint(weights)
             except CheckpointError as e:
                 raise UsageError(str(e).splitlines()[0]) from None
+        _check_peers(args.peers)
         try:
             images, idesc = bench_images(args.images, args.data)
         except ValueError as e:  # a bad manifest, an empty dataset
@@ -121,9 +139,17 @@ def main(argv: list[str]) -> int:
                   f"{'met' if r['median_ms'] <= res['target_ms'] else 'NOT met'}")
         print(f"default best median {best_ms:.1f} ms ({res['default_best_backend']}, "
               f"{res['default_best_threads']} thread(s))" + (f"; paper / default = {ratio:.1f}x" if ratio else ""))
+        peers = None
+        if args.peers:
+            from perception.peers.bench import bench_peers
+            peers = bench_peers(weights, args.peers, images, args.backends, args.onnx)
+            print_table(f"our detector and its peers, 1 thread, ms per image, median per stage ({idesc})",
+                        [{k: v for k, v in r.items() if k != "weights"} for r in peers["rows"]])
+            for r in peers["rows"]:
+                print(f"  {r['network']}: {r['weights']}")
         print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (other processes sharing the "
               "cores slow every number here)")
-        write_json(js, {"rows": res["rows"], "onnx_speedup": {str(k): v for k, v in res["onnx_speedup"].items()},
+        write_json(js, {"peers": peers["rows"] if peers else None,"rows": res["rows"], "onnx_speedup": {str(k): v for k, v in res["onnx_speedup"].items()},
                         "paper_over_default": ratio, "default_best_ms": best_ms,
                         "default_best_backend": res["default_best_backend"],
                         "default_best_threads": res["default_best_threads"], "skipped": res["skipped"],
@@ -132,3 +158,21 @@ def main(argv: list[str]) -> int:
         return 0
 
     return run(PROG, body)
+
+
+def _check_peers(specs: list[str]) -> None:
+    """Each ``--peers`` entry: a shipped name, or an existing, readable peer checkpoint."""
+    from perception.detector import CheckpointError
+    from perception.peers import ARCHS, is_map_checkpoint, resolve_peer_weights
+
+    for spec in specs:
+        path = resolve_peer_weights(spec)
+        if spec in ARCHS and not path.is_file():
+            continue                      # timed as a random init, said in the table
+        existing_file(path, "--peers: checkpoint")
+        try:
+            if not is_map_checkpoint(path):
+                raise UsageError(f"--peers: {path} is not a GG-CNN / GR-ConvNet checkpoint (our detector's "
+                                 "weights go in --weights)")
+        except CheckpointError as e:
+            raise UsageError(str(e).splitlines()[0]) from None

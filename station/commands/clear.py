@@ -1,6 +1,7 @@
 """``grasp-station clear``: clear a table, one object at a time, into a bin, in one closed loop.
 
-    grasp-station clear --count 5 [--source detector|oracle|geometric] [--objects household|random|PATH...]
+    grasp-station clear --count 5 [--source detector|oracle|geometric|ggcnn|grconvnet]
+                        [--objects household|random|PATH...]
                         [--seed S | --seeds S1 S2 ...] [--workers W] [--ray [ADDRESS]]
                         [--policy center|top1] [--max-picks N] [--json out.json]
                         [--meshcat] [--record FILE.html]
@@ -17,6 +18,8 @@ import station.loop.sources  # noqa: F401  (registers the station's grasp source
 from perception.reporting import write_json
 from planning.grasp_source import source_names
 from station.commands import common
+from station.commands.pick import check_peer_weights
+from station.loop.sources import PEER_SOURCES
 from station.sim.meshcat import save_recording, start_recording
 from station.trials.clearing import (
     ClearJob,
@@ -68,6 +71,10 @@ def _run(args) -> int:
     source_options = {}
     if args.source == "detector":
         source_options["weights"] = common.detector_weights(args.weights)
+    elif args.source in PEER_SOURCES:
+        check_peer_weights(args.source, args.weights)
+        if args.weights:
+            source_options["weights"] = args.weights
     if args.seeds is not None or args.ray:
         return _run_jobs(args, cfg, objects, source_options)
     meshcat = common.start_viewer(args.meshcat, args.record)

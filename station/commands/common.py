@@ -133,6 +133,14 @@ def existing_dir(path: str | Path, what: str = "directory") -> Path:
     return p
 
 
+def dataset_args(data: str | Path, object_map: str | Path | None = None) -> Path:
+    """``--data`` (an existing dataset directory) and ``--object-map`` (an existing file, if given)."""
+    d = existing_dir(data, "dataset directory")
+    if object_map:
+        existing_file(object_map, "object map")
+    return d
+
+
 def output_file(path: str | Path) -> Path:
     """An output file path: its parent may be created, it must not be a directory."""
     p = Path(path)

@@ -1,10 +1,11 @@
-"""``grasp-station dataset``: generate the synthetic dataset; ``dataset export|validate`` sub-commands."""
+"""``grasp-station dataset``: generate the synthetic dataset; ``dataset export|validate|card`` sub-commands."""
 
 from __future__ import annotations
 
 from station.commands.common import Commands, dispatch
 
 SUBCOMMANDS: Commands = {
+    "card": ("station.commands.dataset_card", "(re)write a dataset's CARD.md from its manifest"),
     "export": ("station.commands.dataset_export", "write a dataset in the Cornell or ivalab layout"),
     "validate": ("station.commands.dataset_validate",
                  "free-gripper check of labelled positives and negatives"),

@@ -3,7 +3,8 @@
     grasp-station eval --weights runs/default_v1/model.pt --data data/synth_v1 --split object --out runs/default_v1/eval
 
 Top-1 accuracy at Jaccard 0.25 .. 0.40, miss rate vs false positives per image, per object
-(perception/evaluate.py). With ``--out``: ``eval.json`` and ``miss_rate_vs_fppi.png`` there, each
+(perception/evaluate.py). ``--weights`` may also be a GG-CNN / GR-ConvNet checkpoint (``grasp-station
+train --model ggcnn|grconvnet``, docs/peers.md): the kind is read from the file. With ``--out``: ``eval.json`` and ``miss_rate_vs_fppi.png`` there, each
 written atomically once the evaluation is done. Bad input (a missing data directory, a missing,
 truncated or tampered checkpoint, a file where OUT should be) is one line and exit status 2,
 before anything is written.
@@ -18,7 +19,7 @@ from station.commands.common import (
     Parser,
     UsageError,
     add_weights,
-    existing_dir,
+    dataset_args,
     existing_file,
     output_dir,
     positive_int,
@@ -51,19 +52,28 @@ def main(argv: list[str]) -> int:
 
     def body() -> int:
         from perception.datasets import open_dataset
-        from perception.detector import CheckpointError, Detector, resolve_weights
+        from perception.detector import CheckpointError, Detector
         from perception.evaluate import evaluate, report
+        from perception.peers import (
+            MapDetector,
+            is_map_checkpoint,
+            resolve_peer_weights,
+        )
 
-        existing_dir(args.data, "dataset directory")
-        if args.object_map:
-            existing_file(args.object_map, "object map")
+        dataset_args(args.data, args.object_map)
         out = output_dir(args.out) if args.out else None
-        weights = resolve_weights(args.weights)
+        weights = resolve_peer_weights(args.weights)     # also "ggcnn" / "grconvnet" (models/detector/)
         if args.weights is not None:
             existing_file(weights, "weights file")
         try:
-            det = Detector.from_pretrained(weights, num_threads=args.threads,
-                                           overrides={"null_rule": args.null_rule} if args.null_rule else None)
+            if is_map_checkpoint(weights):       # GG-CNN / GR-ConvNet (perception/peers)
+                if args.null_rule:
+                    raise UsageError(f"--null-rule: {weights} is a peer network (no null class); "
+                                     "the option is our detector's")
+                det = MapDetector.from_pretrained(weights, num_threads=args.threads)
+            else:
+                det = Detector.from_pretrained(weights, num_threads=args.threads,
+                                               overrides={"null_rule": args.null_rule} if args.null_rule else None)
         except CheckpointError as e:
             raise UsageError(str(e).splitlines()[0]) from None
         if args.format == "cornell-aug" and det.cfg.input_mode != "rgb":
@@ -80,7 +90,7 @@ def main(argv: list[str]) -> int:
         res = evaluate(det, ds, args.max_images)
         res.update({"weights": str(args.weights or "models/detector/default.pt"), "data": str(args.data),
                     "format": args.format, "split": args.split, "part": args.part, "preset": det.cfg.name,
-                    "null_rule": det.cfg.null_rule})
+                    "null_rule": getattr(det.cfg, "null_rule", None)})
         report(res, Path(out) if out else None, f"{det.cfg.name} detector, {args.split}-wise {args.part} split")
         return 0
 

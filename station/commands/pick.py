@@ -9,10 +9,13 @@ import station.loop.sources  # noqa: F401  (registers the station's grasp source
 from perception.reporting import print_table, write_json
 from planning.grasp_source import source_names
 from station.commands import common
+from station.loop.sources import PEER_SOURCES, peer_weights
 from station.trials.protocol import run_protocol
 from station.trials.report import (
+    print_source_comparison,
     print_summary,
     source_comparison,
+    source_pairs,
     summarize,
     timing_by_source,
 )
@@ -62,6 +65,9 @@ def _run(args) -> int:
         common.output_file(args.json)
     if "detector" in sources:
         common.detector_weights(None)
+    for name in sources:
+        if name in PEER_SOURCES:
+            check_peer_weights(name)
     ray = common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))
     workers = common.default_workers(args.workers, serial=bool(args.meshcat or args.record))
     meshcat = common.start_viewer(args.meshcat, args.record)
@@ -80,7 +86,7 @@ def _run(args) -> int:
         print()
         results += rs
     if len(sources) > 1:
-        print_table("Grasp sources compared (same seeds)", source_comparison(results))
+        print_source_comparison(results)
         print()
         print_table("Timing by source (medians per trial)", timing_by_source(results))
     print(f"\n{len(results)} trials in {time.perf_counter() - t0:.1f} s with "
@@ -88,6 +94,18 @@ def _run(args) -> int:
     if args.json:
         write_json(args.json, {"command": "pick", "args": vars(args),
                                "summary": summaries[sources[0]], "summaries": summaries,
+                               **({"comparison": {"table": source_comparison(results),
+                                                  "pairs": source_pairs(results)}}
+                                  if len(sources) > 1 else {}),
                                "trials": results})
         print(f"wrote {args.json}")
     return 0
+
+
+def check_peer_weights(name: str, weights: str | None = None) -> None:
+    """A peer grasp source's weights file (``--weights`` or the shipped models/detector/NAME.pt)
+    must exist before anything is built: else one line naming the missing file, exit status 2."""
+    path = peer_weights(name, weights)
+    if not path.is_file():
+        raise common.UsageError(f"{path}: the {name} weights are missing (--source {name} needs "
+                                "them); add the file or use another --source")

@@ -1,11 +1,14 @@
-"""``grasp-station train``: train the multi-grasp detector on CPU (or GPU), resumable.
+"""``grasp-station train``: train the multi-grasp detector (or a peer: GG-CNN, GR-ConvNet), resumable.
 
     grasp-station train --data data/synth_v1 --preset default --out runs/default_v1 --minutes 90
+    grasp-station train --model ggcnn --data data/synth_v2 --out runs/ggcnn_v2 --minutes 60
 
 The training itself is perception/train.py (``train(TrainOptions(...))``): the paper's
 augmentation, AdamW with warm-up + cosine decay over ``--epochs`` or the ``--minutes`` budget,
 ``log.csv`` / ``run.json`` / ``summary.json``, ``last.pt`` every ``--ckpt-minutes`` (``--resume``
 continues it mid-epoch), the fp16 ``model.pt`` and the held-out evaluation ``eval_<split>/``.
+``--model ggcnn|grconvnet`` trains a peer network (docs/peers.md) with the same run, data and
+evaluation (perception/peers/train.py); GG-CNN needs depth, so RGB-only data is refused.
 Bad input (a missing data directory, a file where OUT should be, a resume file that is not a
 training checkpoint, no training images) is one line and exit status 2, before anything is written.
 """
@@ -17,7 +20,7 @@ import argparse
 from station.commands.common import (
     Parser,
     UsageError,
-    existing_dir,
+    dataset_args,
     existing_file,
     float_in,
     int_in,
@@ -28,18 +31,25 @@ from station.commands.common import (
 )
 
 PROG = "grasp-station train"
+MODELS = ("detector", "ggcnn", "grconvnet")
+DEFAULT_LR = {"detector": 2e-3, "ggcnn": 1e-3, "grconvnet": 1e-3}   # the peers: their papers' Adam lr
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.split("\n")[0])
     p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--model", default="detector", choices=MODELS,
+                   help="our detector (default), or a peer: GG-CNN, GR-ConvNet (docs/peers.md)")
     p.add_argument("--format", default="ours", choices=("ours", "cornell", "ivalab", "cornell-aug"),
                    help="dataset layout (docs/dataset_format.md); cornell-aug is RGB only")
-    p.add_argument("--preset", default="default", choices=("default", "paper"))
-    p.add_argument("--input-mode", default=None, choices=("rgd", "rgb", "rgbd"),
-                   help="override the preset's input (ablation)")
+    p.add_argument("--preset", default=None, choices=("default", "paper"),
+                   help="our detector's preset (default: default)")
+    p.add_argument("--input-mode", default=None, choices=("rgd", "rgb", "rgbd", "depth"),
+                   help="override the preset's input (ablation); depth: the peers only "
+                        "(ggcnn: depth; grconvnet: rgbd, depth or rgb)")
     p.add_argument("--input-size", type=int_in(16, 4096), default=None,
-                   help="override the preset's input size (a multiple of 16)")
+                   help="override the preset's input size (detector: a multiple of 16; ggcnn: of 12, "
+                        "default 300; grconvnet: of 4, default 224)")
     p.add_argument("--backbone-checkpoint", default=None, help="local torchvision backbone weights")
     p.add_argument("--out", required=True, help="run directory (checkpoints, logs)")
     p.add_argument("--split", default="object", choices=("object", "image", "imagesets"))
@@ -48,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--minutes", type=float_in(1e-9), default=None, help="training time budget")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--batch-size", type=positive_int, default=8)
-    p.add_argument("--lr", type=float_in(0.0), default=2e-3)
+    p.add_argument("--lr", type=float_in(0.0), default=None,
+                   help="peak learning rate (default 2e-3; the peers 1e-3)")
     p.add_argument("--weight-decay", type=float_in(0.0), default=1e-4)
     p.add_argument("--warmup", type=non_negative_int, default=150, help="warm-up steps")
     p.add_argument("--workers", type=non_negative_int, default=1,
@@ -75,25 +86,46 @@ def main(argv: list[str]) -> int:
         from perception.detector import CheckpointError
         from perception.train import TrainingInputError, TrainOptions, train
 
-        existing_dir(args.data, "dataset directory")
-        if args.object_map:
-            existing_file(args.object_map, "object map")
+        dataset_args(args.data, args.object_map)
         if args.backbone_checkpoint:
             existing_file(args.backbone_checkpoint, "backbone checkpoint")
-        if args.input_size is not None and args.input_size % 16:
-            raise UsageError(f"--input-size: {args.input_size} is not a multiple of 16")
-        if args.format == "cornell-aug":
+        if args.model != "detector":
+            from perception.peers.train import train_peer as train
+            mode = _check_peer(args)
+        else:
+            args.preset = args.preset or "default"
+            if args.input_size is not None and args.input_size % 16:
+                raise UsageError(f"--input-size: {args.input_size} is not a multiple of 16")
+            if args.input_mode == "depth":
+                raise UsageError("--input-mode depth: our detector takes rgd, rgb or rgbd input (depth alone: "
+                                 "--model ggcnn or grconvnet)")
             from perception.config import get_config
             mode = args.input_mode or get_config(args.preset).input_mode
+        if args.lr is None:
+            args.lr = DEFAULT_LR[args.model]
+        if args.format == "cornell-aug":
+            if mode != "rgb" and args.model == "ggcnn":
+                raise UsageError("--model ggcnn: GG-CNN takes depth images, but cornell-aug images are RGB only "
+                                 "(no depth): train --model grconvnet --input-mode rgb on them")
             if mode != "rgb":
+                what = f"{args.preset!r} preset" if args.model == "detector" else f"{args.model} network"
                 raise UsageError(f"--format cornell-aug: the images have no depth, so the {mode!r} input of the "
-                                 f"{args.preset!r} preset cannot be made: pass --input-mode rgb")
+                                 f"{what} cannot be made: pass --input-mode rgb")
             if args.object_map:
                 raise UsageError("--object-map: train reads it only with --format cornell (cornell-aug's "
                                  "object-wise split is by blocks of consecutive originals)")
         out = output_dir(args.out)
         if args.resume:
             existing_file(out / "last.pt", "--resume: checkpoint")
+            if args.model == "detector":
+                from perception.peers import is_map_checkpoint
+                try:
+                    peer = is_map_checkpoint(out / "last.pt")
+                except CheckpointError as e:
+                    raise UsageError(str(e).splitlines()[0]) from None
+                if peer:
+                    raise UsageError(f"--resume: {out / 'last.pt'} is a GG-CNN / GR-ConvNet run: pass its "
+                                     "--model (ggcnn or grconvnet)")
         try:
             torch.device(args.device)
         except RuntimeError:
@@ -106,3 +138,18 @@ def main(argv: list[str]) -> int:
         return 0
 
     return run(PROG, body)
+
+
+def _check_peer(args) -> str:
+    """The options of a peer network (``--model ggcnn|grconvnet``); its input mode."""
+    from perception.peers import get_peer_config
+
+    if args.preset is not None:
+        raise UsageError(f"--preset: an option of our detector, not of --model {args.model}")
+    if args.backbone_checkpoint:
+        raise UsageError(f"--backbone-checkpoint: an option of our detector, not of --model {args.model}")
+    args.preset = "default"
+    try:
+        return get_peer_config(args.model, input_mode=args.input_mode, input_size=args.input_size).input_mode
+    except ValueError as e:
+        raise UsageError(f"--model {args.model}: {e}") from None

@@ -28,12 +28,19 @@ def export(fmt: str, src: Path, dst: Path, max_images: int | None = None, seed: 
     raise ValueError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
 
 
-def sample_images(images: list[dict], max_images: int | None, seed: int) -> list[dict]:
-    """``max_images`` of ``images`` drawn with ``seed`` (all when None or more), kept in order."""
-    if max_images is None or max_images >= len(images):
-        return list(images)
-    keep = np.random.default_rng(seed).choice(len(images), size=max_images, replace=False)
-    return [images[i] for i in sorted(keep)]
+def sample_images(images: list[dict], max_images: int | None, seed: int,
+                  keep=lambda im: True) -> list[dict]:
+    """``max_images`` of ``images`` for which ``keep(im)`` holds, drawn with ``seed`` (all when
+    None), in their original order."""
+    if max_images is None:
+        return [im for im in images if keep(im)]
+    chosen = []
+    for i in np.random.default_rng(seed).permutation(len(images)):
+        if len(chosen) == max_images:
+            break
+        if keep(images[i]):
+            chosen.append(int(i))
+    return [images[i] for i in sorted(chosen)]
 
 
 def _corner_lines(grasps: list[Grasp]) -> str:
@@ -73,11 +80,9 @@ def export_cornell(src: Path, dst: Path, skip_empty: bool = True, max_images: in
     dst.mkdir(parents=True, exist_ok=True)
     n = 0
     index, zmap = [], []
-    chosen = [im for im in m["images"] if not skip_empty or im.get("object_ids", [1])]
-    for im in sample_images(chosen, max_images, seed):
+    has_labels = lambda im: not skip_empty or bool(files.load_meta(src, im["id"])["positives"])
+    for im in sample_images(m["images"], max_images, seed, has_labels):
         meta, rgb, depth_mm = files.load_sample(src, im["id"])
-        if skip_empty and not meta["positives"]:
-            continue
         if n >= CORNELL_MAX_IMAGES:
             raise ValueError(f"the Cornell layout names images with 4 digits: at most "
                              f"{CORNELL_MAX_IMAGES} images")

@@ -37,7 +37,7 @@ from perception.camera import CameraIntrinsics, depth_to_mm
 from perception.grasp import Grasp
 from perception.reporting import write_json
 from station.data import appearance as ap
-from station.data import files
+from station.data import card, files
 from station.data.spec import (
     FORMAT,
     VERSION,
@@ -333,6 +333,8 @@ def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
                            f"{errors[0]['error']}); re-run the same command to retry them")
     manifest = write_manifest(cfg, engine)
     written = sum(r.get("written", 0) for r in results)
+    card.log_run(root, wall, written, workers, cfg.command)   # timings: the only run-dependent bytes
+    card.write_card(root, manifest)
     return {"wall_s": wall, "written": written, "images": len(manifest["images"]),
             "results": results, "manifest": manifest}
 

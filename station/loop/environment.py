@@ -18,7 +18,6 @@ import time
 from typing import Any, Callable
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
@@ -104,14 +103,9 @@ class ClosedLoopPickEnvironment:
             self.set_policy(context, policy)
         if ground_truth is not None:
             self.set_ground_truth(context, ground_truth)
-        poses = placement.sample_placement(self.station, seed) if poses is None else poses
-        placement.set_object_poses(self.station, context, poses)
-        simulator = Simulator(self.diagram, context)
-        if self.realtime_rate:
-            simulator.set_target_realtime_rate(self.realtime_rate)
-        simulator.Initialize()
-        report = placement.settle(self.station, simulator) if settle else None
-        return simulator, context, report
+        scene = placement.start_scene(self.station, self.diagram, context, seed, self.realtime_rate,
+                                      poses=poses, settle_scene=settle)
+        return scene.simulator, context, scene.report
 
     def _sub(self, system, root):
         return system.GetMyMutableContextFromRoot(root)

@@ -126,6 +126,14 @@ class Station:
     def station_context(self, context):
         """The station diagram's context, given it or the root context of an enclosing diagram."""
         try:
+            # Its own context is returned as is: pydrake's GetMyMutableContextFromRoot on the root
+            # itself returns the same object kept alive by itself, so the context (~7.7 MB with the
+            # cameras' caches) was never freed: the soak's steady RSS growth per trial.
+            self.diagram.ValidateContext(context)
+            return context
+        except RuntimeError:
+            pass
+        try:
             return self.diagram.GetMyMutableContextFromRoot(context)
         except RuntimeError:  # already a (non-root) station subcontext
             return context

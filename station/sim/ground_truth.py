@@ -29,11 +29,6 @@ def object_state(station: Station, context, obj: StationObject) -> ObjectState:
     return ObjectState(X_WO, float(p_W[:, 2].min()), p_G)
 
 
-def object_position(station: Station, context, obj: StationObject) -> np.ndarray:
-    pc = station.plant_context(context)
-    return station.plant.EvalBodyPoseInWorld(pc, obj.body).translation().copy()
-
-
 def finger_opening(station: Station, context) -> float:
     """Distance between the two fingers (m) from the gripper's joint positions."""
     q = station.plant.GetPositions(station.plant_context(context), station.wsg)

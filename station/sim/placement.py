@@ -4,6 +4,7 @@ Typical use::
 
     station = build_station(config, objects)
     scene = new_scene(station, seed=3)          # place (seeded) + settle, returns simulator/context
+    # a diagram around the station: start_scene(station, diagram, diagram.CreateDefaultContext(), 3)
     cap = capture(station, scene.context)       # rgb, depth_m, label (object ids), poses, camera
 
 Placement is fully determined by the seed: each object keeps its modelled resting orientation
@@ -207,6 +208,23 @@ def settle(station: Station, simulator: Simulator, max_time_s: float | None = No
                         wall_s=time.perf_counter() - w0, max_speed=speed, off_table=off)
 
 
+def start_scene(station: Station, diagram, context, seed: int | None, realtime_rate: float | None = None,
+                poses: dict[int, np.ndarray] | None = None, settle_scene: bool = True) -> SceneState:
+    """Start a scene in a fresh ``context`` of ``diagram`` (the station's own diagram, or one that
+    contains it): objects placed by ``seed`` (or at ``poses``), a Simulator (paced at
+    ``realtime_rate`` if given), initialized and settled. Every way a scene starts goes through
+    here, so the same seed gives the same scene in every diagram."""
+    poses = sample_placement(station, seed) if poses is None else poses
+    set_object_poses(station, context, poses)
+    simulator = Simulator(diagram, context)
+    if realtime_rate:
+        simulator.set_target_realtime_rate(realtime_rate)
+    simulator.Initialize()
+    report = settle(station, simulator) if settle_scene else None
+    return SceneState(simulator=simulator, context=context, seed=None if seed is None else int(seed),
+                      initial_poses=poses, report=report)
+
+
 def new_scene(station: Station, seed: int | None = None, settle_scene: bool = True,
               context=None) -> SceneState:
     """Create a context, fix the robot's inputs at home, place objects by ``seed``, settle."""
@@ -214,13 +232,7 @@ def new_scene(station: Station, seed: int | None = None, settle_scene: bool = Tr
     if context is None:
         context = station.diagram.CreateDefaultContext()
     fix_default_inputs(station, context)
-    poses = sample_placement(station, seed)
-    set_object_poses(station, context, poses)
-    simulator = Simulator(station.diagram, context)
-    simulator.Initialize()
-    report = settle(station, simulator) if settle_scene else None
-    return SceneState(simulator=simulator, context=context, seed=seed, initial_poses=poses,
-                      report=report)
+    return start_scene(station, station.diagram, context, seed, settle_scene=settle_scene)
 
 
 # ---------------------------------------------------------------------- capture

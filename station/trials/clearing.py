@@ -11,7 +11,9 @@ Judging (ground truth, here only): after each pick, objects newly inside the bin
 otherwise the pick failed: ``missed`` (nothing held after the lift), ``dropped`` (held, but nothing
 reached the bin), and an object that left the table elsewhere is counted as ``lost``. Reported:
 objects cleared / placed, picks per cleared object, failures, why it stopped, and the timing medians
-(image-to-plan = detect + select + plan, per pick).
+(image-to-plan = detect + select + plan, per pick). Every rate comes with its Wilson 95 % interval
+(station/trials/report.py), and pick attempts (picks that were planned and executed) are grouped by
+how many objects were on the table when the attempt was planned (``n_on_table``: 1, 2-3, 4+).
 """
 
 from __future__ import annotations
@@ -29,7 +31,31 @@ from station.objects import resolve_objects
 from station.runtime.jobs import map_jobs
 from station.sim.bin import BinSpec
 from station.sim.config import StationConfig
-from station.sim.ground_truth import object_position
+from station.sim.ground_truth import object_state
+from station.trials.report import format_rate, rate_record
+
+ATTEMPT_OUTCOMES = ("cleared", "dropped", "missed")      # a pick that was planned and executed
+# (label, fewest, most) objects on the table when the attempt was planned
+ON_TABLE_GROUPS = (("1", 1, 1), ("2-3", 2, 3), ("4+", 4, None))
+
+
+def by_objects_on_table(picks: list[dict]) -> list[dict]:
+    """Pick attempts grouped by the number of objects on the table when each was planned: per
+    group the attempts, the successes (an object cleared) and the rate with its Wilson interval."""
+    out = []
+    for label, lo, hi in ON_TABLE_GROUPS:
+        rs = [p for p in picks if p["outcome"] in ATTEMPT_OUTCOMES and p.get("n_on_table") is not None
+              and lo <= p["n_on_table"] and (hi is None or p["n_on_table"] <= hi)]
+        r = rate_record(sum(1 for p in rs if p["outcome"] == "cleared"), len(rs))
+        out.append({"objects_on_table": label, "attempts": r["n"], "successes": r["successes"],
+                    "rate": r["rate"], "ci_low": r["ci_low"], "ci_high": r["ci_high"]})
+    return out
+
+
+def _on_table_rows(groups: list[dict]) -> list[dict]:
+    return [{"objects on table": g["objects_on_table"], "attempts": g["attempts"],
+             "successes": g["successes"],
+             "success rate [95 % CI]": format_rate({"n": g["attempts"], **g})} for g in groups]
 
 
 class ClearOutcome(StrEnum):
@@ -68,6 +94,16 @@ class ClearResult:
         return self.n_picks / len(self.cleared) if self.cleared else None
 
     @property
+    def cleared_rate(self) -> dict:
+        """Objects cleared / placed, with its Wilson interval."""
+        return rate_record(len(self.cleared), len(self.objects))
+
+    @property
+    def pick_success(self) -> dict:
+        """Pick attempts that cleared an object / pick attempts, with its Wilson interval."""
+        return rate_record(sum(1 for p in self.picks if p["outcome"] == "cleared"), self.n_picks)
+
+    @property
     def failures(self) -> dict:
         out: dict[str, int] = {}
         for p in self.picks:
@@ -79,7 +115,9 @@ class ClearResult:
         return {"source": self.source, "policy": self.policy, "seed": self.seed,
                 "objects": self.objects, "cleared": self.cleared, "lost": self.lost,
                 "n_objects": len(self.objects), "n_cleared": len(self.cleared),
-                "cleared_fraction": self.cleared_fraction, "n_picks": self.n_picks,
+                "cleared_fraction": self.cleared_fraction, "cleared_rate": self.cleared_rate,
+                "n_picks": self.n_picks, "pick_success": self.pick_success,
+                "by_objects_on_table": by_objects_on_table(self.picks),
                 "picks_per_object": self.picks_per_object, "failures": self.failures,
                 "stop_reason": self.stop_reason, "message": self.message, "picks": self.picks,
                 "timing": self.timing}
@@ -109,7 +147,7 @@ def clear_table(env, seed: int = 0, max_sim_s: float | None = None, wall_limit_s
     max_sim_s = max_sim_s or 15.0 * env.params.max_picks + 5.0
 
     def where(o):
-        p = object_position(env.station, context, o)
+        p = object_state(env.station, context, o).X_WO[:3, 3]
         if env.bin.contains(p):
             return "bin"
         return "lost" if p[2] < -0.02 else "table"
@@ -117,6 +155,7 @@ def clear_table(env, seed: int = 0, max_sim_s: float | None = None, wall_limit_s
     before = {o.object_id: where(o) for o in objs}
     env.start(context)
     judged = 0
+    on_table: list[int] = []        # per pick: objects on the table when it was first seen (planned)
     deadline = w0 + wall_limit_s
     try:
         while True:
@@ -124,6 +163,9 @@ def clear_table(env, seed: int = 0, max_sim_s: float | None = None, wall_limit_s
             finished = st.mode == PickMode.DONE
             # a pick is over when the FSM looks again (or stops)
             n_over = len(st.picks) if (finished or st.mode in (PickMode.CAPTURE, PickMode.DETECT)) else len(st.picks) - 1
+            if len(on_table) < len(st.picks):     # a new attempt: count what it was planned on
+                n_table = sum(1 for o in objs if where(o) == "table")
+                on_table += [n_table] * (len(st.picks) - len(on_table))
             while judged < n_over:
                 rec = st.picks[judged]
                 now = {o.object_id: where(o) for o in objs}
@@ -139,7 +181,7 @@ def clear_table(env, seed: int = 0, max_sim_s: float | None = None, wall_limit_s
                     outcome = ClearOutcome.MISSED
                 d = rec.to_dict()
                 d.update(outcome=str(outcome), planner_outcome=str(rec.outcome), cleared=new, lost=lost,
-                         t_end=context.get_time() - t_start)
+                         n_on_table=on_table[judged], t_end=context.get_time() - t_start)
                 res.picks.append(d)
                 res.cleared += new
                 res.lost += lost
@@ -234,8 +276,12 @@ def clear_total(results: list[ClearResult]) -> dict:
         for k, v in r.failures.items():
             failures[k] = failures.get(k, 0) + v
         stops[r.stop_reason] = stops.get(r.stop_reason, 0) + 1
+    all_picks = [p for r in results for p in r.picks]
     return {"tables": len(results), "seeds": [r.seed for r in results], "n_objects": placed,
-            "n_cleared": cleared, "cleared_fraction": cleared / max(placed, 1), "n_picks": picks,
+            "n_cleared": cleared, "cleared_fraction": cleared / max(placed, 1),
+            "cleared_rate": rate_record(cleared, placed), "n_picks": picks,
+            "pick_success": rate_record(sum(1 for p in all_picks if p["outcome"] == "cleared"), picks),
+            "by_objects_on_table": by_objects_on_table(all_picks),
             "picks_per_object": picks / cleared if cleared else None, "failures": failures,
             "lost": sum(len(r.lost) for r in results), "stop_reasons": stops}
 
@@ -243,27 +289,38 @@ def clear_total(results: list[ClearResult]) -> dict:
 def print_clear_total(results: list[ClearResult]) -> None:
     print_table(f"Clearing {len(results)} tables (per seed)", [
         {"seed": r.seed, "cleared": f"{len(r.cleared)} / {len(r.objects)}", "picks": r.n_picks,
+         "pick success [95 % CI]": format_rate(r.pick_success),
          "failed picks": ", ".join(f"{k}: {v}" for k, v in r.failures.items()) or "none",
          "lost": len(r.lost), "stopped because": r.stop_reason} for r in results])
     print()
     t = clear_total(results)
-    print_table("Total", [
-        {"measure": "objects cleared", "value": f"{t['n_cleared']} / {t['n_objects']} "
-                                                  f"({100 * t['cleared_fraction']:.0f} %)"},
+    print_table("Total (rates: Wilson 95 % interval)", [
+        {"measure": "objects cleared", "value": f"{t['n_cleared']} / {t['n_objects']}: "
+                                                  f"{format_rate(t['cleared_rate'])}"},
         {"measure": "picks", "value": t["n_picks"]},
+        {"measure": "picks that cleared an object", "value": _count_rate(t["pick_success"])},
         {"measure": "picks per cleared object",
          "value": "-" if t["picks_per_object"] is None else f"{t['picks_per_object']:.2f}"},
         {"measure": "failed picks", "value": ", ".join(f"{k}: {v}" for k, v in t["failures"].items()) or "none"},
         {"measure": "objects lost (off the table)", "value": t["lost"]},
         {"measure": "stopped because", "value": ", ".join(f"{k}: {v}" for k, v in t["stop_reasons"].items())},
     ])
+    print()
+    print_table("Pick attempts by objects on the table (when planned)",
+                _on_table_rows(t["by_objects_on_table"]))
+
+
+def _count_rate(rec: dict) -> str:
+    return f"{rec['successes']} / {rec['n']}: {format_rate(rec)}"
 
 
 def print_clear(res: ClearResult) -> None:
-    print_table(f"Clearing the table (source: {res.source}, policy: {res.policy}, seed {res.seed})", [
-        {"measure": "objects cleared", "value": f"{len(res.cleared)} / {len(res.objects)} "
-                                                  f"({100 * res.cleared_fraction:.0f} %)"},
+    print_table(f"Clearing the table (source: {res.source}, policy: {res.policy}, seed {res.seed}; "
+                "rates: Wilson 95 % interval)", [
+        {"measure": "objects cleared", "value": f"{len(res.cleared)} / {len(res.objects)}: "
+                                                  f"{format_rate(res.cleared_rate)}"},
         {"measure": "picks", "value": res.n_picks},
+        {"measure": "picks that cleared an object", "value": _count_rate(res.pick_success)},
         {"measure": "picks per cleared object",
          "value": "-" if res.picks_per_object is None else f"{res.picks_per_object:.2f}"},
         {"measure": "failed picks", "value": ", ".join(f"{k}: {v}" for k, v in res.failures.items()) or "none"},
@@ -271,7 +328,11 @@ def print_clear(res: ClearResult) -> None:
         {"measure": "stopped because", "value": res.stop_reason},
     ])
     print()
+    print_table("Pick attempts by objects on the table (when planned)",
+                _on_table_rows(by_objects_on_table(res.picks)))
+    print()
     print_table("Picks", [{"pick": i + 1, "outcome": p["outcome"], "object": ", ".join(p["cleared"]),
+                           "on table": p.get("n_on_table"),
                            "grasps": p["n_grasps"], "candidate": p["candidate_index"],
                            "image_to_plan_ms": p["timing_ms"]["image_to_plan"]}
                           for i, p in enumerate(res.picks)])

@@ -93,15 +93,9 @@ class OpenLoopExecutor:
         """Fresh context, hold at home, place by ``seed``, settle. Returns (simulator, context)."""
         self.iiwa_source.UpdateTrajectory(self._hold_q)
         self.wsg_source.UpdateTrajectory(self._hold_w)
-        context = self.diagram.CreateDefaultContext()
-        poses = placement.sample_placement(self.station, seed)
-        placement.set_object_poses(self.station, context, poses)
-        simulator = Simulator(self.diagram, context)
-        if self.meshcat is not None:
-            simulator.set_target_realtime_rate(1.0)
-        simulator.Initialize()
-        placement.settle(self.station, simulator)
-        return simulator, context
+        scene = placement.start_scene(self.station, self.diagram, self.diagram.CreateDefaultContext(),
+                                      seed, realtime_rate=1.0 if self.meshcat is not None else None)
+        return scene.simulator, scene.context
 
     def start_pick(self, simulator, context, source: GraspSource, policy: str,
                    truth: GroundTruth, wall_deadline: float) -> StartedPick:

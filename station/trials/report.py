@@ -1,11 +1,73 @@
-"""Pick-trial reports: the paper's table per object and policy, failures, timing, comparisons."""
+"""Pick-trial reports: the paper's table per object and policy, failures, timing, comparisons.
+
+Every success rate comes with its Wilson score 95 % interval (``wilson_interval``): printed as
+``87.0 % [79.1, 92.2]``, written to JSON as a ``rate_record`` (successes, n, rate, ci_low,
+ci_high; rates as fractions). With a few trials per object the intervals are wide: two rates whose
+intervals overlap are not separated at these trial counts.
+"""
 
 from __future__ import annotations
+
+import math
+from itertools import combinations
 
 from perception.reporting import median, print_table
 from station.trials.judge import PickOutcome
 
+Z_95 = 1.96
 
+
+# ---------------------------------------------------------------------- rates with intervals
+def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval of ``successes`` out of ``n`` (z = 1.96: 95 %), clamped to
+    [0, 1] and exact at the ends (0 successes: low = 0; n successes: high = 1). n = 0: (0, 1)."""
+    successes, n = int(successes), int(n)
+    if n < 0 or not 0 <= successes <= max(n, 0):
+        raise ValueError(f"wilson_interval: {successes} successes out of {n}")
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    z2 = z * z
+    denom = 1.0 + z2 / n
+    centre = (p + z2 / (2 * n)) / denom
+    half = z * math.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n)) / denom
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == n else min(1.0, centre + half)
+    return low, high
+
+
+def rate_record(successes: int, n: int) -> dict:
+    """A success rate for JSON: counts, the rate (a fraction; None when n = 0) and its Wilson
+    95 % interval."""
+    low, high = wilson_interval(successes, n)
+    return {"successes": int(successes), "n": int(n), "rate": successes / n if n else None,
+            "ci_low": low, "ci_high": high}
+
+
+def format_rate(rec: dict | None) -> str:
+    """``87.0 % [79.1, 92.2]`` (rate and Wilson 95 % interval in percent); ``-`` without trials."""
+    if not rec or not rec.get("n"):
+        return "-"
+    return f"{100 * rec['rate']:.1f} % [{100 * rec['ci_low']:.1f}, {100 * rec['ci_high']:.1f}]"
+
+
+def intervals_overlap(a: dict, b: dict) -> bool:
+    return a["ci_low"] <= b["ci_high"] and b["ci_low"] <= a["ci_high"]
+
+
+def printable(rows: list[dict]) -> list[dict]:
+    """Rows for ``print_table``: every rate record formatted by ``format_rate``."""
+    return [{k: format_rate(v) if isinstance(v, dict) and "ci_low" in v else v
+             for k, v in row.items()} for row in rows]
+
+
+def _rates(rs: list[dict]) -> tuple[dict, dict]:
+    """(detected, physical) rate records of some trial results."""
+    return (rate_record(sum(bool(r["detected"]) for r in rs), len(rs)),
+            rate_record(sum(bool(r["success"]) for r in rs), len(rs)))
+
+
+# ---------------------------------------------------------------------- one source
 def summarize(results: list[dict]) -> dict:
     policies = list(dict.fromkeys(r["policy"] for r in results))
     names = list(dict.fromkeys(r["object_name"] for r in results))
@@ -14,16 +76,12 @@ def summarize(results: list[dict]) -> dict:
         row = {"object": name.split("/", 1)[-1]}
         for pol in policies:
             rs = [r for r in results if r["object_name"] == name and r["policy"] == pol]
-            det = [bool(r["detected"]) for r in rs]
-            row[f"{pol} detected %"] = 100.0 * sum(det) / len(rs) if rs else None
-            row[f"{pol} physical %"] = 100.0 * sum(r["success"] for r in rs) / len(rs) if rs else None
+            row[f"{pol} detected"], row[f"{pol} physical"] = _rates(rs)
         row["trials"] = sum(1 for r in results if r["object_name"] == name) // max(len(policies), 1)
         table.append(row)
     avg = {"object": "average"}
     for pol in policies:
-        rs = [r for r in results if r["policy"] == pol]
-        avg[f"{pol} detected %"] = 100.0 * sum(bool(r["detected"]) for r in rs) / len(rs) if rs else None
-        avg[f"{pol} physical %"] = 100.0 * sum(r["success"] for r in rs) / len(rs) if rs else None
+        avg[f"{pol} detected"], avg[f"{pol} physical"] = _rates([r for r in results if r["policy"] == pol])
     avg["trials"] = len(results) // max(len(policies), 1)
     table.append(avg)
     failures = {str(reason): sum(1 for r in results if r["reason"] == reason) for reason in PickOutcome}
@@ -47,7 +105,7 @@ def summarize(results: list[dict]) -> dict:
 
 def print_summary(summary: dict, source: str) -> None:
     print_table(f"Physical grasping (source: {source}; detected = vision correct, physical = "
-                f"picked and held)", summary["table"])
+                f"picked and held; rate [Wilson 95 % interval])", printable(summary["table"]))
     print()
     print_table("Failure reasons", [{"reason": k, "trials": v} for k, v in summary["failures"].items()])
     print()
@@ -68,10 +126,11 @@ def print_summary(summary: dict, source: str) -> None:
     ])
 
 
-
+# ---------------------------------------------------------------------- several sources
 def source_comparison(results: list[dict]) -> list[dict]:
     """One table for several grasp sources run on the same seeds: a row per object, a
-    ``<source> <policy> detected % / physical %`` column pair per (source, policy), an average row."""
+    ``<source> <policy> det / phys`` rate-record pair per (source, policy), an average row
+    (``printable`` formats it)."""
     keys = list(dict.fromkeys((r["source"], r["policy"]) for r in results))
     names = list(dict.fromkeys(r["object_name"] for r in results))
     rows = []
@@ -80,11 +139,46 @@ def source_comparison(results: list[dict]) -> list[dict]:
         for src, pol in keys:
             rs = [r for r in results if r["source"] == src and r["policy"] == pol
                   and (name is None or r["object_name"] == name)]
-            n = len(rs)
-            row[f"{src} {pol} det %"] = 100.0 * sum(bool(r["detected"]) for r in rs) / n if n else None
-            row[f"{src} {pol} phys %"] = 100.0 * sum(bool(r["success"]) for r in rs) / n if n else None
+            row[f"{src} {pol} det"], row[f"{src} {pol} phys"] = _rates(rs)
         rows.append(row)
     return rows
+
+
+def source_pairs(results: list[dict]) -> list[dict]:
+    """Per policy and pair of sources: their overall detected and physical rates and whether the
+    Wilson 95 % intervals overlap (overlapping = not separated at these trial counts)."""
+    sources = list(dict.fromkeys(r["source"] for r in results))
+    policies = list(dict.fromkeys(r["policy"] for r in results))
+    out = []
+    for pol in policies:
+        rates = {s: dict(zip(("detected", "physical"),
+                             _rates([r for r in results if r["source"] == s and r["policy"] == pol])))
+                 for s in sources}
+        for a, b in combinations(sources, 2):
+            for measure in ("physical", "detected"):
+                ra, rb = rates[a][measure], rates[b][measure]
+                if not ra["n"] or not rb["n"]:
+                    continue
+                if intervals_overlap(ra, rb):
+                    verdict = "intervals overlap: not separated at these trial counts"
+                else:
+                    verdict = f"intervals do not overlap: {a if ra['rate'] > rb['rate'] else b} is higher"
+                out.append({"policy": pol, "measure": measure, "a": a, "b": b,
+                            "rate_a": ra, "rate_b": rb, "overlap": intervals_overlap(ra, rb),
+                            "verdict": verdict})
+    return out
+
+
+def print_source_comparison(results: list[dict]) -> None:
+    print_table("Grasp sources compared (same seeds; rate [Wilson 95 % interval])",
+                printable(source_comparison(results)))
+    pairs = source_pairs(results)
+    if pairs:
+        print()
+        print_table("Pairs of sources (all objects)", [
+            {"policy": p["policy"], "measure": p["measure"], "pair": f"{p['a']} vs {p['b']}",
+             "rates": f"{format_rate(p['rate_a'])} vs {format_rate(p['rate_b'])}",
+             "verdict": p["verdict"]} for p in pairs])
 
 
 def timing_by_source(results: list[dict]) -> list[dict]:
