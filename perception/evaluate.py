@@ -125,7 +125,7 @@ class Evaluation:
         res = {"images": self.n_images, "images_with_grasps": int(top1.size),
                "ground_truths": len(self.gt_best), "detections": len(self.det_scores)}
         for j in JACCARD_SWEEP:
-            res[f"top1_j{j:.2f}"] = float((top1 > j).mean()) if top1.size else float("nan")
+            res[f"top1_j{j:.2f}"] = float((top1 > j).mean()) if top1.size else None  # undefined
         curve = self.curve()
         best = self.at_fppi(curve, 1.0)
         res["miss_rate_at_1fppi"] = best["miss_rate"]
@@ -137,9 +137,11 @@ class Evaluation:
         for o, rec in sorted(self.obj.items(), key=lambda kv: (kv[0] is None, kv[0] or 0)):
             gb = np.array(rec["gt_best"])
             t1 = np.array(rec["top1"])
+            # None where an object has no ground truth (undefined, never a NaN in eval.json)
             per.append({"object_id": o, "images": rec["images"], "ground_truths": int(gb.size),
-                        "top1_j0.25": float((t1 > 0.25).mean()) if t1.size else float("nan"),
-                        "miss_rate_at_1fppi_thr": float((gb < thr).mean()) if gb.size else float("nan")})
+                        "top1_images": int(t1.size),
+                        "top1_j0.25": float((t1 > 0.25).mean()) if t1.size else None,
+                        "miss_rate_at_1fppi_thr": float((gb < thr).mean()) if gb.size else None})
         res["per_object"] = per
         return res
 
@@ -189,7 +191,35 @@ def evaluate(detector, dataset: Sequence, max_images: int | None = None, progres
     names = getattr(dataset, "object_names", {}) or {}
     for row in res["per_object"]:
         row["name"] = names.get(row["object_id"], "")
+    res["per_class"] = per_class(res["per_object"])
     return res
+
+
+def object_class(name: str) -> str:
+    """An object's class from its name: ``category/mug/0140`` -> ``category/mug``,
+    ``random/000139`` -> ``random``; other names are their own class."""
+    head, _, tail = name.rpartition("/")
+    return head if head and tail.isdigit() else (name or "unnamed")
+
+
+def per_class(per_object: list[dict]) -> list[dict]:
+    """The per-object rows pooled by :func:`object_class` (rates weighted by their counts)."""
+    pooled: dict[str, dict] = {}
+    for r in per_object:
+        c = pooled.setdefault(object_class(r.get("name", "")),
+                              {"objects": 0, "images": 0, "ground_truths": 0, "_t1": 0.0, "_n1": 0, "_miss": 0.0})
+        c["objects"] += 1
+        c["images"] += r["images"]
+        c["ground_truths"] += r["ground_truths"]
+        if r.get("top1_j0.25") is not None:
+            c["_t1"] += r["top1_j0.25"] * r.get("top1_images", 0)
+            c["_n1"] += r.get("top1_images", 0)
+        if r.get("miss_rate_at_1fppi_thr") is not None:
+            c["_miss"] += r["miss_rate_at_1fppi_thr"] * r["ground_truths"]
+    return [{"class": k, "objects": c["objects"], "images": c["images"], "ground_truths": c["ground_truths"],
+             "top1_j0.25": c["_t1"] / c["_n1"] if c["_n1"] else None,
+             "miss_rate_at_1fppi_thr": c["_miss"] / c["ground_truths"] if c["ground_truths"] else None}
+            for k, c in sorted(pooled.items())]
 
 
 def report(res: dict, out_dir: Path | None, title: str) -> None:
@@ -200,9 +230,8 @@ def report(res: dict, out_dir: Path | None, title: str) -> None:
     print_table(title, [row])
     print_table("miss rate vs FPPI (reference sweep)", [
         {"threshold": c["threshold"], "fppi": c["fppi"], "miss_rate": c["miss_rate"]} for c in res["paper_sweep"]])
-    per = res["per_object"]
-    if per:
-        print_table(f"per object ({len(per)})", per[:40])
+    if res.get("per_class"):
+        print_table("per class (objects pooled by name)", res["per_class"])
     if out_dir is not None:
         write_json(out_dir / "eval.json", res)
         plot_curve(res["fppi_curve"], out_dir / "miss_rate_vs_fppi.png", title)

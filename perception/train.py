@@ -371,6 +371,39 @@ class PeriodicCheckpoint:
             self.last = time.time()
 
 
+def plot_training_log(log_csv: Path, path: Path, title: str) -> None:
+    """``log.csv`` as a PNG: every loss column and the learning rate against the step."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from perception.reporting import atomic_path
+
+    with open(log_csv, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("step")]
+    if not rows:
+        return
+    steps = [int(r["step"]) for r in rows]
+    losses = [k for k in rows[0] if k.startswith("loss")]
+    fig, (ax, ax_lr) = plt.subplots(2, 1, figsize=(6, 5), sharex=True, height_ratios=(3, 1))
+    for k in losses:
+        ax.plot(steps, [float(r[k] or "nan") for r in rows], lw=2 if k == "loss" else 1, label=k)
+    ax.set_yscale("log")
+    ax.set_ylabel("training loss (window mean)")
+    ax.legend(fontsize=7)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.set_title(title, fontsize=9)
+    ax_lr.plot(steps, [float(r["lr"]) for r in rows], color="grey")
+    ax_lr.set_xlabel("step")
+    ax_lr.set_ylabel("lr")
+    fig.tight_layout()
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+    finally:
+        plt.close(fig)
+
+
 # ---- evaluation ---------------------------------------------------------------------------------
 def evaluate_held_out(opts: TrainOptions, cfg: DetectorConfig, model_path: Path, out: Path,
                       load: Callable | None = None) -> dict | None:
@@ -491,6 +524,7 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
     save(final=True)
     wall = clock.elapsed()
     log.close()
+    plot_training_log(out / "log.csv", out / "training_curves.png", f"{cfg.name}: {opts.data}")
 
     det = net.inference(model.cpu().eval(), cfg, opts.threads)
     det.save(out / "model.pt", half=True, meta={"steps": step, "train_wall_s": wall,

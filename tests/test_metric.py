@@ -72,3 +72,21 @@ def test_per_object_breakdown_uses_label_image():
     per = {r["object_id"]: r for r in ev.summary()["per_object"]}
     assert per[9]["top1_j0.25"] == 1.0
     assert per[7]["top1_j0.25"] == 0.0
+
+
+def test_per_class_pools_objects_by_name():
+    from perception.evaluate import object_class, per_class
+
+    assert object_class("category/mug/0140") == "category/mug"
+    assert object_class("random/000139") == "random" and object_class("household/spoon") == "household/spoon"
+    rows = [{"name": "category/mug/0001", "images": 2, "ground_truths": 4, "top1_images": 2,
+             "top1_j0.25": 1.0, "miss_rate_at_1fppi_thr": 0.25},
+            {"name": "category/mug/0002", "images": 1, "ground_truths": 6, "top1_images": 2,
+             "top1_j0.25": 0.5, "miss_rate_at_1fppi_thr": 0.5},
+            {"name": "random/000003", "images": 1, "ground_truths": 0, "top1_images": 0,
+             "top1_j0.25": None, "miss_rate_at_1fppi_thr": None}]
+    mug, rnd = per_class(rows)
+    assert mug["class"] == "category/mug" and mug["objects"] == 2 and mug["images"] == 3
+    assert mug["top1_j0.25"] == pytest.approx(0.75)                  # (2 x 1.0 + 2 x 0.5) / 4
+    assert mug["miss_rate_at_1fppi_thr"] == pytest.approx(0.4)       # (4 x 0.25 + 6 x 0.5) / 10
+    assert rnd["top1_j0.25"] is None and rnd["miss_rate_at_1fppi_thr"] is None
