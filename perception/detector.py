@@ -116,7 +116,36 @@ def default_onnx_path(weights: str | Path) -> Path:
     return Path(weights).with_suffix(".onnx")
 
 
-class Detector:
+class GraspDetector:
+    """``detect`` / ``detect_batch`` for every detector here (ours and the peers' MapDetector):
+    ``preprocess`` each image -> (input tensor, affine), one batched ``network`` call,
+    ``postprocess`` each image's output to ranked Grasps in the original pixels."""
+
+    @torch.inference_mode()
+    def detect(self, rgb, depth_m=None, top_k: int | None = None, score_threshold: float | None = None,
+               nan_as_missing: bool = False):
+        """One image -> ranked list of Grasp; a list of images -> a list of such lists."""
+        if isinstance(rgb, (list, tuple)):
+            depths = depth_m if depth_m is not None else [None] * len(rgb)
+            if len(depths) != len(rgb):
+                raise InputError(f"{len(rgb)} rgb images but {len(depths)} depth images")
+            return self.detect_batch(rgb, depths, top_k, score_threshold, nan_as_missing)
+        x, M = self.preprocess(rgb, depth_m, nan_as_missing)
+        det = self.network(x[None].to(self.device))[0]
+        return self.postprocess(det, M, top_k, score_threshold)
+
+    @torch.inference_mode()
+    def detect_batch(self, rgbs: Sequence[np.ndarray], depths: Sequence[np.ndarray | None],
+                     top_k=None, score_threshold=None, nan_as_missing=False) -> list[list[Grasp]]:
+        if not len(rgbs):
+            return []
+        pre = [self.preprocess(r, d, nan_as_missing) for r, d in zip(rgbs, depths)]
+        x = torch.stack([p[0] for p in pre]).to(self.device)
+        dets = self.network(x)
+        return [self.postprocess(d, p[1], top_k, score_threshold) for d, p in zip(dets, pre)]
+
+
+class Detector(GraspDetector):
     """``backend``: "torch" (the default here; ``from_pretrained`` defaults to "auto") runs the
     whole network in torch; "onnx" runs its two fixed-shape stages (backbone + RPN/ROI
     convolutions; box head) in ONNX Runtime and the rest (proposals, RoIAlign, decoding) in the
@@ -266,19 +295,6 @@ class Detector:
         return m.decode(logits, box_reg, proposals, size)
 
     @torch.inference_mode()
-    def detect(self, rgb, depth_m=None, top_k: int | None = None, score_threshold: float | None = None,
-               nan_as_missing: bool = False):
-        """One image -> ranked list of Grasp; a list of images -> a list of such lists."""
-        if isinstance(rgb, (list, tuple)):
-            depths = depth_m if depth_m is not None else [None] * len(rgb)
-            if len(depths) != len(rgb):
-                raise InputError(f"{len(rgb)} rgb images but {len(depths)} depth images")
-            return self.detect_batch(rgb, depths, top_k, score_threshold, nan_as_missing)
-        x, M = self.preprocess(rgb, depth_m, nan_as_missing)
-        det = self.network(x[None].to(self.device))[0]
-        return self.postprocess(det, M, top_k, score_threshold)
-
-    @torch.inference_mode()
     def profile(self, rgb, depth_m=None, nan_as_missing: bool = False) -> tuple[list[Grasp], dict]:
         """``detect`` of one image, and its milliseconds per stage (:data:`STAGES`: preprocess;
         backbone = normalisation + backbone + RPN head convs + ROI channel reduction; proposals =
@@ -291,16 +307,6 @@ class Detector:
         grasps = self.postprocess(det, M)
         clock.tick("decoding")
         return grasps, clock.ms()
-
-    @torch.inference_mode()
-    def detect_batch(self, rgbs: Sequence[np.ndarray], depths: Sequence[np.ndarray | None],
-                     top_k=None, score_threshold=None, nan_as_missing=False) -> list[list[Grasp]]:
-        if not len(rgbs):
-            return []
-        pre = [self.preprocess(r, d, nan_as_missing) for r, d in zip(rgbs, depths)]
-        x = torch.stack([p[0] for p in pre]).to(self.device)
-        dets = self.network(x)
-        return [self.postprocess(d, p[1], top_k, score_threshold) for d, p in zip(dets, pre)]
 
 
 class _Clock:

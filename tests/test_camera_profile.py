@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from cli_errors import one_line_error as _one_line
 
 from perception.camera import CameraIntrinsics, depth_at
 from perception.camera_profile import (
@@ -205,15 +206,6 @@ def test_detect_wrong_scale_warns(capsys, weights, pair, tmp_path):
     cap = capsys.readouterr()
     assert "WARNING: median 800 m is outside the camera's range 0.1-2 m: wrong depth scale?" in cap.out
     assert rc == 2 and "millimetres given as metres?" in cap.err     # and the detector refuses it
-
-
-def _one_line(capsys, rc, *expected):
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for text in expected:
-        assert text in lines[0], lines[0]
 
 
 @pytest.mark.parametrize("text, expected", [

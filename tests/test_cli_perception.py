@@ -9,6 +9,7 @@ import os
 
 import pytest
 import torch
+from cli_errors import one_line_error
 
 from perception.config import get_config
 from perception.datasets.toy import write_toy_dataset
@@ -61,18 +62,6 @@ def tampered(weights, tmp_path):
     path = tmp_path / "tampered.pt"
     torch.save(ck, path)
     return path
-
-
-def one_line_error(capsys, rc, *expected):
-    """The command refused its input: status 2, one stderr line containing ``expected``."""
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    for text in expected:
-        assert text in lines[0], lines[0]
-    return lines[0]
 
 
 def existing(path, content=b"precious"):

@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from cli_errors import one_line_error as _one_line_error
 
 from perception.grasp import Grasp
 from station import cli
@@ -275,15 +276,6 @@ def test_broken_view_is_an_error():
 
 
 # ---- bad input: one line on stderr, exit status 2, nothing written -------------------------------
-def _one_line_error(capsys, rc, *expected) -> str:
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    for text in expected:
-        assert text in lines[0], lines[0]
-    return lines[0]
 
 
 def _tree(root: Path) -> dict[str, bytes]:

@@ -18,6 +18,8 @@ pytest.importorskip("onnxruntime")
 pytest.importorskip("onnxscript")
 pytest.importorskip("onnx")
 
+from cli_errors import one_line_error  # noqa: E402
+
 from perception.checkpoints import CheckpointError  # noqa: E402
 from perception.config import get_config  # noqa: E402
 from perception.datasets import open_dataset  # noqa: E402
@@ -157,13 +159,6 @@ def test_the_cache_beside_the_weights_is_replaced_when_stale(tmp_path):
 
 
 # ---- export-onnx on bad input: one line, exit 2, nothing written --------------------------------
-def one_line_error(capsys, rc, *expected):
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for text in expected:
-        assert text in lines[0], lines[0]
 
 
 def test_export_missing_weights(capsys, tmp_path):

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from cli_errors import one_line_error
 
 from perception.checkpoints import CheckpointError
 from perception.datasets import open_dataset
@@ -56,15 +57,6 @@ def ggcnn_run(toy, tmp_path_factory):
                           "--lr", "3e-3", "--no-augment", "--no-eval"))
     assert rc == 0
     return out
-
-
-def one_line_error(capsys, rc, *expected):
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for text in expected:
-        assert text in lines[0], lines[0]
 
 
 # ---- maps ---------------------------------------------------------------------------------------

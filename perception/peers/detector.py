@@ -21,13 +21,18 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
 
 from perception.checkpoints import CheckpointError, safe_load
-from perception.detector import DEFAULT_WEIGHTS, _Clock, _set_threads, resolve_weights
+from perception.detector import (
+    DEFAULT_WEIGHTS,
+    GraspDetector,
+    _Clock,
+    _set_threads,
+    resolve_weights,
+)
 from perception.grasp import Grasp
 from perception.peers.config import (
     DECODING_FIELDS,
@@ -102,7 +107,7 @@ def save_map_checkpoint(path: str | Path, cfg: MapConfig, state_dict: dict, meta
         torch.save(payload, tmp)
 
 
-class MapDetector:
+class MapDetector(GraspDetector):
     """GG-CNN or GR-ConvNet with our detector's interface (module docstring)."""
 
     def __init__(self, model: torch.nn.Module, cfg: MapConfig, device: str = "cpu",
@@ -174,27 +179,6 @@ class MapDetector:
                              threshold=c.peak_threshold, num_peaks=n)
         # ranked by score: the filter keeps the best n of those at or above the threshold (as Detector)
         return [g for g in grasps if score_threshold is None or g.score >= score_threshold]
-
-    @torch.inference_mode()
-    def detect(self, rgb, depth_m=None, top_k: int | None = None, score_threshold: float | None = None,
-               nan_as_missing: bool = False):
-        """One image -> ranked list of Grasp; a list of images -> a list of such lists."""
-        if isinstance(rgb, (list, tuple)):
-            depths = depth_m if depth_m is not None else [None] * len(rgb)
-            if len(depths) != len(rgb):
-                raise InputError(f"{len(rgb)} rgb images but {len(depths)} depth images")
-            return self.detect_batch(rgb, depths, top_k, score_threshold, nan_as_missing)
-        x, M = self.preprocess(rgb, depth_m, nan_as_missing)
-        return self.postprocess(self.network(x[None])[0], M, top_k, score_threshold)
-
-    @torch.inference_mode()
-    def detect_batch(self, rgbs: Sequence[np.ndarray], depths: Sequence[np.ndarray | None],
-                     top_k=None, score_threshold=None, nan_as_missing=False) -> list[list[Grasp]]:
-        if not len(rgbs):
-            return []
-        pre = [self.preprocess(r, d, nan_as_missing) for r, d in zip(rgbs, depths)]
-        maps = self.network(torch.stack([p[0] for p in pre]))
-        return [self.postprocess(m, p[1], top_k, score_threshold) for m, p in zip(maps, pre)]
 
     @torch.inference_mode()
     def profile(self, rgb, depth_m=None, nan_as_missing: bool = False) -> tuple[list[Grasp], dict]:
