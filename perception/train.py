@@ -96,6 +96,10 @@ class TrainOptions:
     eval_max_images: int | None = None
     no_eval: bool = False
     device: str = "cpu"
+    init: str | None = None                 # fine-tune: start from these detector weights (a new run)
+    mix_data: str | Path | None = None      # mixed batches: a second dataset's train part ...
+    mix_format: str = "ours"                # ... in this layout ...
+    mix_fraction: float = 0.5               # ... as this share of every epoch's samples
 
     def to_dict(self) -> dict:
         """Plain values (paths as str): stored in run.json and in last.pt (weights_only-safe)."""
@@ -121,10 +125,16 @@ def _lr_factor(step: int, total: int, warmup: int) -> float:
     return 0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * t))
 
 
-def _open(opts: TrainOptions, part: str):
+def _open(opts: TrainOptions, part: str, data=None, fmt: str | None = None):
+    """The ``part`` of ``opts.data`` (or of ``data`` in layout ``fmt``: the mixed-in set)."""
     from perception.datasets import open_dataset
-    kw = {"object_map": opts.object_map} if opts.format == "cornell" and opts.object_map else {}
-    return open_dataset(opts.data, opts.format, opts.split, part, **kw)
+    data, fmt = (opts.data, opts.format) if data is None else (data, fmt)
+    kw = {"object_map": opts.object_map} if fmt == "cornell" and opts.object_map else {}
+    try:
+        return open_dataset(data, fmt, opts.split, part, **kw)
+    except ValueError as e:  # a bad manifest, split or object map: bad input, not a crash
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise TrainingInputError(msg if str(data) in msg else f"{data}: {msg}") from None
 
 
 # ---- data / split -------------------------------------------------------------------------------
@@ -140,20 +150,25 @@ class TrainData:
 
 def setup_data(opts: TrainOptions, cfg: DetectorConfig, train_set: Callable | None = None) -> TrainData:
     """``train_set``: the training set's class, ``(base, cfg, augment, seed=)``; None: the detector's."""
-    from perception.datasets import AugmentConfig, DetectionTrainSet
+    from perception.datasets import AugmentConfig, DetectionTrainSet, MixedTrainSet
 
-    try:
-        base = _open(opts, "train")
-    except ValueError as e:  # a bad manifest, split or object map: bad input, not a crash
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise TrainingInputError(msg if str(opts.data) in msg else f"{opts.data}: {msg}") from None
+    base = _open(opts, "train")
     if opts.max_images and len(base.records) > opts.max_images:
         base.records = base.records[: opts.max_images]
     n = len(base)
     if n == 0:
         raise TrainingInputError(f"no training images in {opts.data} ({opts.split}-wise train part)")
     aug = None if opts.no_augment else AugmentConfig()
-    train_set = (train_set or DetectionTrainSet)(base, cfg, aug, seed=opts.seed)
+    make = train_set or DetectionTrainSet
+    train_set = make(base, cfg, aug, seed=opts.seed)
+    if opts.mix_data is not None:
+        mix = _open(opts, "train", opts.mix_data, opts.mix_format)
+        if len(mix) == 0:
+            raise TrainingInputError(f"no training images in {opts.mix_data} (--mix-data, "
+                                     f"{opts.split}-wise train part)")
+        train_set = MixedTrainSet(train_set, make(mix, cfg, aug, seed=opts.seed + 1),
+                                  opts.mix_fraction, seed=opts.seed)
+        n = len(train_set)
     bs = min(opts.batch_size, n)
     return TrainData(train_set, n, bs, max(1, n // bs))
 
@@ -182,7 +197,30 @@ def model_config(opts: TrainOptions, state: dict | None) -> DetectorConfig:
         overrides["backbone_checkpoint"] = opts.backbone_checkpoint
     if opts.input_size:
         overrides["input_size"] = opts.input_size
+    if opts.init:
+        return init_config(opts.init).replace(**overrides)
     return get_config(opts.preset, **overrides)
+
+
+def init_config(init: str | Path) -> DetectorConfig:
+    """The network of the ``init`` weights (a path or a shipped name): a fine-tuning run keeps it
+    (the input size may change: the network is convolutional up to RoIAlign)."""
+    from perception.detector import load_checkpoint, resolve_weights
+
+    return DetectorConfig.from_dict(load_checkpoint(resolve_weights(init))["config"])
+
+
+def load_init_weights(model: torch.nn.Module, init: str | Path) -> None:
+    """Start ``model`` from the ``init`` weights (fp16 ``model.pt`` or a ``last.pt``), every tensor."""
+    from perception.detector import load_checkpoint, resolve_weights
+
+    path = resolve_weights(init)
+    sd = load_checkpoint(path)["state_dict"]
+    try:
+        model.load_state_dict({k: v.float() for k, v in sd.items()})
+    except RuntimeError as e:
+        raise TrainingInputError(f"{path}: its weights do not fit this network "
+                                 f"({str(e).splitlines()[0]})") from None
 
 
 def build_training(cfg: DetectorConfig, opts: TrainOptions,
@@ -488,6 +526,8 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
     step, total_steps, elapsed0 = 0, planned_steps(opts, data.steps_per_epoch), 0.0
     if state is not None:
         step, total_steps, elapsed0, opts = restore(state, opts, model, opt, total_steps)
+    elif opts.init:
+        load_init_weights(model, opts.init)
     sched = Schedule(opts.lr, opts.warmup, total_steps, opts.minutes)
 
     out.mkdir(parents=True, exist_ok=True)

@@ -143,6 +143,24 @@ def test_baseline_checkpoint_is_read_safely(tampered, tmp_path):
     assert BaselineDetector(tmp_path / "b.pt").cfg.input_size == 128
 
 
+def test_train_init_refusals_write_nothing(capsys, toy, weights, tmp_path):
+    out = tmp_path / "run"
+    base = ["--data", str(toy), "--out", str(out), "--no-eval"]
+    cases = [
+        (["--init", str(tmp_path / "none.pt")], "none.pt: --init weights not found"),
+        (["--init", str(weights), "--resume"], "--init starts a new run"),
+        (["--init", str(weights), "--input-mode", "rgb"], "the --init weights"),
+        (["--init", str(weights), "--model", "ggcnn"], "--init: an option of our detector"),
+        (["--mix-data", str(tmp_path / "nothing")], "nothing"),
+    ]
+    for extra, needle in cases:
+        one_line_error(capsys, train.main(base + extra), needle)
+    with pytest.raises(SystemExit) as e:                     # argparse's own range check
+        train.main(base + ["--mix-data", str(toy), "--mix-fraction", "1.5"])
+    one_line_error(capsys, e.value.code, "--mix-fraction: 1.5 is out of range")
+    assert not out.exists()
+
+
 def test_train_dataset_without_manifest(capsys, tmp_path):
     (tmp_path / "empty").mkdir()
     rc = train.main(["--data", str(tmp_path / "empty"), "--out", str(tmp_path / "run")])

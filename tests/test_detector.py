@@ -1,5 +1,7 @@
 """The detector: decoding, input errors, checkpoints, overfitting, the paper preset."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -188,6 +190,63 @@ def test_train_cli_checkpoints_and_resumes(toy, tmp_path):
     assert rows[0].startswith("step,") and len(rows) == 5       # header + 4 steps, appended on resume
     det = Detector.from_pretrained(out / "model.pt", preset="default")
     assert det.cfg.input_size == 128
+
+
+def test_init_starts_from_the_given_weights_and_mix_data_adds_the_second_set(toy, tmp_path):
+    from station.commands.train import main as train_main
+    common = ["--split", "image", "--input-size", "128", "--batch-size", "2", "--workers", "0",
+              "--log-every", "1", "--no-eval", "--epochs", "1"]
+    assert train_main(["--data", str(toy), "--out", str(tmp_path / "a"), *common]) == 0
+    src = torch.load(tmp_path / "a" / "model.pt", weights_only=True)
+    # lr 0: a fine-tuning run that cannot move must end where its --init weights were
+    assert train_main(["--data", str(toy), "--out", str(tmp_path / "b"), "--init", str(tmp_path / "a" / "model.pt"),
+                       "--lr", "0", *common]) == 0
+    got = torch.load(tmp_path / "b" / "model.pt", weights_only=True)
+    assert got["config"]["input_size"] == 128
+    params = [k for k, v in src["state_dict"].items() if v.is_floating_point() and "running_" not in k]
+    for k in params:                          # (batch-norm statistics move even at lr 0)
+        assert torch.equal(src["state_dict"][k], got["state_dict"][k]), k
+    # without --init the same lr-0 run keeps its fresh weights, which are not those
+    assert train_main(["--data", str(toy), "--out", str(tmp_path / "d"), "--lr", "0", *common]) == 0
+    fresh = torch.load(tmp_path / "d" / "model.pt", weights_only=True)["state_dict"]
+    assert not all(torch.equal(src["state_dict"][k], fresh[k]) for k in params)
+    # mixed batches: the toy set twice at fraction 0.5 doubles the epoch (2 images -> 4 -> 2 steps)
+    assert train_main(["--data", str(toy), "--out", str(tmp_path / "c"), "--mix-data", str(toy),
+                       "--mix-fraction", "0.5", *common]) == 0
+    run = json.loads((tmp_path / "c" / "run.json").read_text())
+    assert run["train_images"] == 2 * json.loads((tmp_path / "a" / "run.json").read_text())["train_images"]
+    assert torch.load(tmp_path / "c" / "last.pt", weights_only=True)["step"] == run["steps_per_epoch"]
+
+
+def test_mixed_train_set_draws_its_share_per_epoch():
+    from perception.datasets import MixedTrainSet
+
+    class Set:
+        def __init__(self, tag, n):
+            self.tag, self.n, self.epoch = tag, n, None
+
+        def __len__(self):
+            return self.n
+
+        def set_epoch(self, e):
+            self.epoch = e
+
+        def __getitem__(self, i):
+            return (self.tag, i)
+
+    real, synth = Set("real", 30), Set("synth", 1000)
+    mixed = MixedTrainSet(real, synth, 0.25, seed=0)
+    assert len(mixed) == 40                                       # 30 real + 10 synthetic = 25 %
+    first = [mixed[i] for i in range(len(mixed))]
+    assert [t for t, _ in first].count("real") == 30 and first[:30] == [("real", i) for i in range(30)]
+    mixed.set_epoch(1)
+    assert real.epoch == synth.epoch == 1
+    second = [mixed[i] for i in range(30, 40)]
+    assert second != first[30:]                                   # a new draw each epoch ...
+    mixed.set_epoch(0)
+    assert [mixed[i] for i in range(40)] == first                 # ... and the same one for the same epoch
+    with pytest.raises(ValueError):
+        MixedTrainSet(real, synth, 1.0)
 
 
 def test_detect_cli_draws_and_bench_runs(small_det, toy, tmp_path, capsys):

@@ -220,7 +220,7 @@ def test_soak_plan_is_per_index_and_resume_skips_done_trials(tmp_path, monkeypat
 
     monkeypatch.setattr(soak.SoakRunner, "run", fake_run)
     opts = soak.SoakOptions(trials=4, seed=3, kinds=("household", "random"), jsonl=str(tmp_path / "s.jsonl"),
-                            json=str(tmp_path / "s.json"), progress=False)
+                            json=str(tmp_path / "s.json"), progress=False, workers=0)
     a = soak.plan_trial(opts, 7, opts.kinds, 0)
     assert a == soak.plan_trial(opts, 7, opts.kinds, 0)            # a pure function of (seed, k)
     assert 1 <= a.count <= 10 and a.policy in soak.POLICIES and a.source in soak.DEFAULT_SOURCES
@@ -237,3 +237,25 @@ def test_soak_plan_is_per_index_and_resume_skips_done_trials(tmp_path, monkeypat
     assert json.loads((tmp_path / "s.json").read_text())["summary"]["trials"] == 6
     with pytest.raises(ValueError, match="other settings"):
         soak.run_soak(dataclasses.replace(opts, seed=4, resume=True))
+
+
+def test_soak_workers_are_recycled_and_a_lost_trial_is_recorded(tmp_path):
+    """Real trials in spawned workers, each replaced after 2: trials 0-1 share a process, 2 gets a
+    new one, and the memory summary is per worker. A worker's death becomes the trial's record."""
+    from station.runtime.jobs import JobFailure
+    from station.trials import soak
+
+    opts = soak.SoakOptions(trials=3, seed=0, kinds=("random",), sources=("oracle",), max_count=1,
+                            jsonl=str(tmp_path / "s.jsonl"), json=str(tmp_path / "s.json"),
+                            progress=False, workers=1, recycle_every=2)
+    s = soak.run_soak(opts)
+    _, recs = soak.read_jsonl(tmp_path / "s.jsonl")
+    recs.sort(key=lambda r: r["trial"])
+    assert [r["worker_trial"] for r in recs] == [1, 2, 1]
+    assert recs[0]["worker"] == recs[1]["worker"] != recs[2]["worker"] != os.getpid()
+    assert s["trials"] == 3 and "error" not in s["outcomes"], s["errors"]
+    assert s["memory"]["workers"] == 2 and s["memory"]["longest_worker_trials"] == 2
+    t = soak.SoakRunner(opts).plan(1)
+    lost = soak.lost_record(t, JobFailure("error", "worker process died of SIGSEGV"))
+    assert lost["reason"] == "error" and "SIGSEGV" in lost["message"] and lost["trial"] == 1
+    assert soak.summary([*recs[:1], lost], opts)["errors"][0]["trial"] == 1

@@ -8,6 +8,7 @@ from perception.datasets.common import (
     GraspDatasetBase,
     GraspSample,
     ImageRecord,
+    MixedTrainSet,
     collate,
     split_records,
 )
@@ -32,5 +33,5 @@ def open_dataset(root, fmt: str = "ours", split: str | None = "object", part: st
     raise ValueError(f"unknown dataset format {fmt!r}; choose from {FORMATS}")
 
 
-__all__ = ["AugmentConfig", "DetectionTrainSet", "GraspDatasetBase", "GraspSample", "ImageRecord",
+__all__ = ["AugmentConfig", "DetectionTrainSet", "MixedTrainSet", "GraspDatasetBase", "GraspSample", "ImageRecord",
            "collate", "split_records", "open_dataset", "FORMATS"]

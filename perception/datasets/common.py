@@ -199,6 +199,34 @@ class DetectionTrainSet:
         return to_tensor(arr), target
 
 
+class MixedTrainSet:
+    """Mixed batches: every sample of ``primary`` plus, each epoch, a fresh seeded draw of
+    ``n_mix`` samples of ``secondary``, so a shuffled batch holds about ``fraction`` of the second
+    set (e.g. synthetic images beside real ones)."""
+
+    def __init__(self, primary: DetectionTrainSet, secondary: DetectionTrainSet, fraction: float,
+                 seed: int = 0):
+        if not 0.0 < fraction < 1.0:
+            raise ValueError(f"mix fraction must be in (0, 1), got {fraction}")
+        self.primary, self.secondary, self.seed = primary, secondary, seed
+        self.n_mix = max(1, int(round(len(primary) * fraction / (1.0 - fraction))))
+        self.set_epoch(0)
+
+    def __len__(self) -> int:
+        return len(self.primary) + self.n_mix
+
+    def set_epoch(self, epoch: int) -> None:
+        self.primary.set_epoch(epoch)
+        self.secondary.set_epoch(epoch)
+        rng = np.random.default_rng([self.seed, epoch])
+        m = len(self.secondary)
+        self.draw = rng.choice(m, size=self.n_mix, replace=self.n_mix > m)
+
+    def __getitem__(self, i: int):
+        n = len(self.primary)
+        return self.primary[i] if i < n else self.secondary[int(self.draw[i - n])]
+
+
 def collate(batch):
     import torch
     images = torch.stack([b[0] for b in batch])

@@ -1,14 +1,17 @@
-"""``grasp-station soak``: many randomised closed-loop trials in one process, every failure recorded.
+"""``grasp-station soak``: many randomised closed-loop trials in worker processes, every failure recorded.
 
     grasp-station soak --trials 1000 [--seed S] [--max-count N] [--kinds household random user category]
                        [--sources oracle,geometric] [--json out/soak.json] [--jsonl out/soak.jsonl]
-                       [--resume]
+                       [--workers N] [--recycle-every N] [--resume]
 
 Trial k draws its object kind, count (1 object: a pick trial; 2-N: a table clearing into the bin),
 grasp source, policy and placement seed from (seed, k) alone (station/trials/soak.py). One line
 per trial on stderr; each result is appended to --jsonl as it finishes (--resume skips the trials
 already there); at the end --json gets the outcome and failure-reason histograms, the slowest
-trials, timing per mode and the process's resident memory (first, last, peak, growth).
+trials, timing per mode and the resident memory of each worker process (first, last, peak, growth).
+Trials run in ``--workers`` spawned processes, each replaced after ``--recycle-every`` trials (a
+pydrake diagram with a Python system is never freed: station/trials/soak.py); a worker that dies
+or hangs costs only its trial (``error`` / ``timeout``). ``--workers 0``: all in this process.
 Exit status 0 when every trial was recorded (failures included), 1 if any trial ended in ``error``.
 """
 
@@ -46,7 +49,11 @@ def parser() -> argparse.ArgumentParser:
                    help="append-only per-trial results (default: --json with .jsonl)")
     p.add_argument("--resume", action="store_true", help="skip the trials already in --jsonl")
     p.add_argument("--rss-every", type=common.positive_int, default=1,
-                   help="sample the resident memory every N trials (default 1)")
+                   help="--workers 0: sample the resident memory every N trials (default 1; workers: every trial)")
+    p.add_argument("--workers", type=common.non_negative_int, default=1,
+                   help="worker processes (default 1; 0: run the trials in this process)")
+    p.add_argument("--recycle-every", type=common.positive_int, default=50,
+                   help="trials per worker process before a fresh one replaces it (default 50)")
     p.add_argument("--config", default=None, help="StationConfig YAML")
     return p
 
@@ -83,7 +90,8 @@ def _run(args) -> int:
                        kinds=tuple(args.kinds), sources=sources, policies=policies,
                        multi_fraction=args.multi_fraction, wall_limit_s=args.wall_limit,
                        mesh_dir=args.mesh_dir, jsonl=jsonl, json=args.json, resume=args.resume,
-                       rss_every=args.rss_every,
+                       rss_every=args.rss_every, workers=args.workers,
+                       recycle_every=args.recycle_every,
                        config_yaml=None if args.config is None else config.to_yaml())
     try:
         s = run_soak(opts)
@@ -98,9 +106,11 @@ def _run(args) -> int:
          "p90": w[m].get("p90"), "max": w[m].get("max")} for m in ("pick", "clear", "all")])
     mem = s["memory"]
     if mem.get("samples"):
-        print(f"\nresident memory: {mem['first_mb']:.0f} MB -> {mem['last_mb']:.0f} MB "
-              f"(peak {mem['peak_mb']:.0f} MB, growth {mem['growth_mb']:+.0f} MB, "
-              f"{mem['growth_per_100_trials_mb']:+.1f} MB per 100 trials)")
+        print(f"\nresident memory over {mem['workers']} worker process(es) of up to "
+              f"{mem['longest_worker_trials']} trials: first {mem['first_mb']:.0f} MB, peak {mem['peak_mb']:.0f} MB; "
+              f"growth within a worker at most {mem['growth_mb']:+.0f} MB "
+              f"(mean {mem['growth_mean_per_worker_mb']:+.0f} MB, {mem['growth_per_100_trials_mb']:+.1f} MB "
+              "per 100 trials)")
     if s["errors"]:
         print(f"\n{len(s['errors'])} trial(s) ended in error/timeout: first: trial "
               f"{s['errors'][0]['trial']}: {s['errors'][0]['message']}")

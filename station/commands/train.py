@@ -2,6 +2,8 @@
 
     grasp-station train --data data/synth_v1 --preset default --out runs/default_v1 --minutes 90
     grasp-station train --model ggcnn --data data/synth_v2 --out runs/ggcnn_v2 --minutes 60
+    grasp-station train --data CORNELL --format cornell-aug --init runs/synth_rgb/model.pt ...   (fine-tune)
+    grasp-station train --data CORNELL --format cornell-aug --mix-data data/synth_v2 ...      (mixed batches)
 
 The training itself is perception/train.py (``train(TrainOptions(...))``): the paper's
 augmentation, AdamW with warm-up + cosine decay over ``--epochs`` or the ``--minutes`` budget,
@@ -9,6 +11,9 @@ augmentation, AdamW with warm-up + cosine decay over ``--epochs`` or the ``--min
 continues it mid-epoch), the fp16 ``model.pt`` and the held-out evaluation ``eval_<split>/``.
 ``--model ggcnn|grconvnet`` trains a peer network (docs/peers.md) with the same run, data and
 evaluation (perception/peers/train.py); GG-CNN needs depth, so RGB-only data is refused.
+``--init WEIGHTS`` starts a new run from trained detector weights (their network; the input size
+may change); ``--mix-data DIR`` adds a second dataset's train part (``--mix-format``) as
+``--mix-fraction`` of every epoch's samples, in the same batches; evaluation stays on ``--data``.
 Bad input (a missing data directory, a file where OUT should be, a resume file that is not a
 training checkpoint, no training images) is one line and exit status 2, before anything is written.
 """
@@ -74,6 +79,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-max-images", type=positive_int, default=None)
     p.add_argument("--no-eval", action="store_true")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--init", default=None, metavar="WEIGHTS",
+                   help="start from these detector weights (a path or a shipped name): fine-tuning")
+    p.add_argument("--mix-data", default=None, metavar="DIR",
+                   help="a second dataset whose train part is mixed into every epoch")
+    p.add_argument("--mix-format", default="ours", choices=("ours", "cornell", "ivalab", "cornell-aug"),
+                   help="--mix-data's layout (default ours)")
+    p.add_argument("--mix-fraction", type=float_in(0.01, 0.99), default=0.5,
+                   help="share of each epoch's samples from --mix-data (default 0.5)")
     return p
 
 
@@ -87,6 +100,8 @@ def main(argv: list[str]) -> int:
         from perception.train import TrainingInputError, TrainOptions, train
 
         dataset_args(args.data, args.object_map)
+        if args.mix_data:
+            dataset_args(args.mix_data, None)
         if args.backbone_checkpoint:
             existing_file(args.backbone_checkpoint, "backbone checkpoint")
         if args.model != "detector":
@@ -99,10 +114,18 @@ def main(argv: list[str]) -> int:
             if args.input_mode == "depth":
                 raise UsageError("--input-mode depth: our detector takes rgd, rgb or rgbd input (depth alone: "
                                  "--model ggcnn or grconvnet)")
-            from perception.config import get_config
-            mode = args.input_mode or get_config(args.preset).input_mode
+            mode = _check_init(args) if args.init else None
+            if mode is None:
+                from perception.config import get_config
+                mode = args.input_mode or get_config(args.preset).input_mode
         if args.lr is None:
             args.lr = DEFAULT_LR[args.model]
+        if args.model != "detector" and (args.init or args.mix_data):
+            raise UsageError(f"--{'init' if args.init else 'mix-data'}: an option of our detector, "
+                             f"not of --model {args.model}")
+        if args.mix_data and args.mix_format == "cornell-aug" and mode != "rgb":
+            raise UsageError(f"--mix-format cornell-aug: those images have no depth, so the {mode!r} input "
+                             "cannot be made: pass --input-mode rgb")
         if args.format == "cornell-aug":
             if mode != "rgb" and args.model == "ggcnn":
                 raise UsageError("--model ggcnn: GG-CNN takes depth images, but cornell-aug images are RGB only "
@@ -138,6 +161,25 @@ def main(argv: list[str]) -> int:
         return 0
 
     return run(PROG, body)
+
+
+def _check_init(args) -> str:
+    """``--init``'s checks (a readable detector checkpoint, a new run); its input mode."""
+    from perception.detector import CheckpointError, resolve_weights
+    from perception.train import init_config
+
+    if args.resume:
+        raise UsageError("--init starts a new run from weights; --resume continues OUT/last.pt: pass one")
+    if args.preset != "default" or args.backbone_checkpoint:
+        raise UsageError("--init: the weights fix the network; --preset / --backbone-checkpoint do not apply")
+    path = existing_file(resolve_weights(args.init), "--init weights")
+    try:
+        mode = init_config(path).input_mode
+    except CheckpointError as e:
+        raise UsageError(f"--init: {str(e).splitlines()[0]}") from None
+    if args.input_mode and args.input_mode != mode:
+        raise UsageError(f"--input-mode {args.input_mode}: the --init weights ({path}) take {mode!r} input")
+    return mode
 
 
 def _check_peer(args) -> str:

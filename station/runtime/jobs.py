@@ -53,11 +53,11 @@ def map_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 1, *,
              ordered: bool = False, maxtasksperchild: int | None = None,
              ray_address: str | None = None, retries: int = RAY_RETRIES,
              failures: Literal["raise", "yield"] = "raise",
-             job_timeout_s: float | None = None) -> Iterator[tuple[int, Any]]:
+             job_timeout_s: float | None = None, isolate: bool = False) -> Iterator[tuple[int, Any]]:
     """Yield ``(index, fn(jobs[index]))`` for every job.
 
     ``workers <= 1`` runs in this process (no pickling, a debugger works; no protection from a
-    crash or a hang). ``ordered`` yields in job order; otherwise in completion order. An exception
+    crash or a hang) unless ``isolate``: then even one job runs in a spawned worker. ``ordered`` yields in job order; otherwise in completion order. An exception
     raised by a job is raised here. A lost job (its worker died or ran past ``job_timeout_s``)
     raises ``JobLostError``, or with ``failures="yield"`` is yielded as a ``JobFailure``. With
     ``ray_address`` every job is a Ray task, whatever ``workers`` (see the module docstring).
@@ -66,11 +66,11 @@ def map_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 1, *,
     if ray_address:
         yield from _ray_map(fn, indexed, workers, ordered, maxtasksperchild, ray_address, retries)
         return
-    if workers <= 1 or len(indexed) <= 1:
+    if not isolate and (workers <= 1 or len(indexed) <= 1):
         for i, job in indexed:
             yield i, fn(job)
         return
-    results = _pool_map(fn, indexed, workers, maxtasksperchild, failures, job_timeout_s)
+    results = _pool_map(fn, indexed, max(1, workers), maxtasksperchild, failures, job_timeout_s)
     yield from (_in_order(results) if ordered else results)
 
 

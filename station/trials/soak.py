@@ -1,4 +1,4 @@
-"""The soak run: many randomised closed-loop trials in one long-lived process, every failure recorded.
+"""The soak run: many randomised closed-loop trials in long-lived worker processes, every failure recorded.
 
 ``run_soak(SoakOptions(trials=1000, seed=0))``: trial ``k`` draws its parameters from
 ``default_rng([seed, k])`` only (so a resumed run draws the same trials): the object kind
@@ -7,6 +7,14 @@ the count (1-``max_count``), the grasp source and the policy, and the placement 
 a closed-loop pick trial (station/trials/driver.py with the closed-loop executor); more: a table
 clearing into the bin (station/trials/clearing.py). Nothing a trial does ends the run: an exception
 anywhere (objects, build, trial) becomes the trial's ``error`` record with its traceback.
+
+Where trials run: ``workers`` spawned processes (station/runtime/jobs.py), each replaced after
+``recycle_every`` trials. pydrake never frees a diagram that holds a Python ``LeafSystem`` (about
+9 MB per closed-loop diagram, Drake issues #22515 / #23161), so one process running 1,000 trials
+would grow by gigabytes; a recycled worker stays bounded. A worker that dies (segfault, out of
+memory) loses only its trial, recorded as ``error`` with the signal; one that hangs past the
+trial's wall limit (plus start-up) is killed, the trial recorded as ``timeout``. ``workers=0``
+runs every trial in this process (a debugger works; nothing is isolated or recycled).
 
 Results: one JSON line per trial appended to ``jsonl`` (resumed by trial index), and a summary
 (``summary(...)``: outcome histogram, failure reasons, per-mode timing, the slowest trials, the
@@ -165,6 +173,8 @@ class SoakOptions:
     json: str | None = "out/soak.json"
     resume: bool = False
     rss_every: int = 1                   # sample the resident memory every N trials
+    workers: int = 1                     # spawned worker processes (0: run in this process)
+    recycle_every: int = 50              # trials per worker process before it is replaced
     progress: bool = True
     config_yaml: str | None = None
 
@@ -328,6 +338,53 @@ class SoakRunner:
                    lost=list(r.lost), sim_s=float(r.timing.get("sim_s", 0.0)))
 
 
+# ---- worker processes ---------------------------------------------------------------------------
+WORKER_STARTUP_S = 120.0                  # a fresh worker imports torch + Drake first
+_WORKER: dict = {}                        # this process's SoakRunner and trial count
+
+
+def soak_job(job: tuple[SoakOptions, int]) -> dict:
+    """One trial in a worker process (``map_jobs``); the runner is kept across the worker's trials.
+    The record carries the worker's pid, how many trials it has run and its resident memory."""
+    import os
+
+    opts, index = job
+    if _WORKER.get("opts") != opts:
+        _WORKER.update(opts=opts, runner=SoakRunner(opts), n=0)
+    runner = _WORKER["runner"]
+    rec = runner.run(runner.plan(index))
+    _WORKER["n"] += 1
+    gc.collect()
+    rec.update(worker=os.getpid(), worker_trial=_WORKER["n"], rss_mb=rss_mb())
+    return rec
+
+
+def lost_record(t: SoakTrial, failure) -> dict:
+    """The record of trial ``t`` whose worker process died or hung (a ``JobFailure``)."""
+    return {"trial": t.index, "kind": t.kind, "count": t.count, "mode": t.mode, "source": t.source,
+            "policy": t.policy, "seed": t.seed, "objects": [], "reason": failure.kind,
+            "message": f"the trial's {failure.message}", "phase": "worker", "wall_s": 0.0}
+
+
+def _trials(opts: SoakOptions, runner: SoakRunner, todo: list[int]):
+    """``(trial, record)`` for every index of ``todo``, in completion order."""
+    if opts.workers <= 0:
+        for n, k in enumerate(todo, 1):
+            rec = runner.run(runner.plan(k))
+            if n % max(1, opts.rss_every) == 0 or n == len(todo):
+                gc.collect()
+                rec["rss_mb"] = rss_mb()
+            yield k, rec
+        return
+    from station.runtime.jobs import JobFailure, map_jobs
+
+    for i, rec in map_jobs(soak_job, [(opts, k) for k in todo], opts.workers, isolate=True,
+                           maxtasksperchild=opts.recycle_every, failures="yield",
+                           job_timeout_s=opts.wall_limit_s + WORKER_STARTUP_S):
+        k = todo[i]
+        yield k, (lost_record(runner.plan(k), rec) if isinstance(rec, JobFailure) else rec)
+
+
 # ---- records, resume, summary ------------------------------------------------------------------
 def _header(opts: SoakOptions) -> dict:
     keep = ("seed", "max_count", "kinds", "sources", "policies", "multi_fraction", "config_yaml")
@@ -361,6 +418,28 @@ def _stats(xs) -> dict:
             "max": xs[-1], "total": sum(xs)}
 
 
+def memory_summary(recs: list[dict]) -> dict:
+    """Resident memory per worker process (records in trial order; one group without workers):
+    each worker's first and last sample, its growth, and the growth per 100 trials of one worker."""
+    by_worker: dict = {}
+    for r in sorted(recs, key=lambda r: (r.get("worker_trial", 0), r["trial"])):
+        if r.get("rss_mb") is not None:
+            by_worker.setdefault(r.get("worker", "this process"), []).append(float(r["rss_mb"]))
+    vals = [v for vs in by_worker.values() for v in vs]
+    info: dict = {"samples": len(vals), "workers": len(by_worker)}
+    if not vals:
+        return info
+    lives = list(by_worker.values())
+    growth = [vs[-1] - vs[0] for vs in lives]
+    slopes = [100.0 * (vs[-1] - vs[0]) / (len(vs) - 1) for vs in lives if len(vs) > 1]
+    first = lives[0]
+    info.update(first_mb=first[0], last_mb=lives[-1][-1], peak_mb=max(vals),
+                growth_mb=max(growth), growth_mean_per_worker_mb=sum(growth) / len(growth),
+                longest_worker_trials=max(len(vs) for vs in lives),
+                growth_per_100_trials_mb=sum(slopes) / len(slopes) if slopes else 0.0)
+    return info
+
+
 def summary(recs: list[dict], opts: SoakOptions, wall_s: float | None = None,
             skipped_kinds=()) -> dict:
     hist: dict[str, int] = {}
@@ -374,15 +453,7 @@ def summary(recs: list[dict], opts: SoakOptions, wall_s: float | None = None,
             pick_failures[k] = pick_failures.get(k, 0) + v
     ok = {"success", "cleared"}
     failures = {k: v for k, v in hist.items() if k not in ok}
-    rss = [(r["trial"], r["rss_mb"]) for r in recs if r.get("rss_mb") is not None]
-    rss_info: dict = {"samples": len(rss)}
-    if rss:
-        vals = [v for _, v in rss]
-        half = vals[len(vals) // 2:]
-        rss_info.update(first_mb=vals[0], last_mb=vals[-1], peak_mb=max(vals),
-                        growth_mb=vals[-1] - vals[0],
-                        growth_second_half_mb=half[-1] - half[0] if len(half) > 1 else 0.0,
-                        growth_per_100_trials_mb=100.0 * (vals[-1] - vals[0]) / max(1, len(vals) - 1))
+    rss_info = memory_summary(recs)
     slow = sorted(recs, key=lambda r: -r.get("wall_s", 0.0))[:10]
     return {
         "trials": len(recs), "seed": opts.seed, "requested": opts.trials,
@@ -402,6 +473,16 @@ def summary(recs: list[dict], opts: SoakOptions, wall_s: float | None = None,
         "memory": rss_info,
         "wall_s": wall_s,
     }
+
+
+def print_progress(rec: dict, n: int, total: int, t0: float) -> None:
+    msg = rec["message"].splitlines()[0][:80] if rec["message"] and rec["reason"] not in ("success", "cleared") else ""
+    extra = f" {rec.get('n_cleared', 0)}/{rec['count']}" if rec["mode"] == "clear" else ""
+    print(f"[soak {n}/{total} {time.perf_counter() - t0:7.1f}s] #{rec['trial']} "
+          f"{rec['mode']:5s} {rec['kind']:9s} x{rec['count']:<2d} {rec['source']:9s} {rec['policy']:6s}: "
+          f"{rec['reason']}{extra} ({rec['wall_s']:.1f} s"
+          f"{', rss %.0f MB' % rec['rss_mb'] if 'rss_mb' in rec else ''})"
+          f"{' ' + msg if msg else ''}", file=sys.stderr, flush=True)
 
 
 def run_soak(opts: SoakOptions) -> dict:
@@ -429,23 +510,12 @@ def run_soak(opts: SoakOptions) -> dict:
         todo = [k for k in range(opts.trials) if k not in have]
         if opts.progress and have:
             print(f"soak: resuming, {len(have)} trials done, {len(todo)} to go", file=sys.stderr)
-        for n, k in enumerate(todo, 1):
-            t = runner.plan(k)
-            rec = runner.run(t)
-            if n % max(1, opts.rss_every) == 0 or n == len(todo):
-                gc.collect()
-                rec["rss_mb"] = rss_mb()
+        for k, rec in _trials(opts, runner, todo):
             f.write(json.dumps(rec, default=str) + "\n")
             f.flush()
             recs.append(rec)
             if opts.progress:
-                msg = rec["message"].splitlines()[0][:80] if rec["message"] and rec["reason"] not in ("success", "cleared") else ""
-                extra = f" {rec.get('n_cleared', 0)}/{rec['count']}" if t.mode == "clear" else ""
-                print(f"[soak {len(recs)}/{opts.trials} {time.perf_counter() - t0:7.1f}s] #{k} "
-                      f"{t.mode:5s} {t.kind:9s} x{t.count:<2d} {t.source:9s} {t.policy:6s}: "
-                      f"{rec['reason']}{extra} ({rec['wall_s']:.1f} s"
-                      f"{', rss %.0f MB' % rec['rss_mb'] if 'rss_mb' in rec else ''})"
-                      f"{' ' + msg if msg else ''}", file=sys.stderr, flush=True)
+                print_progress(rec, len(recs), opts.trials, t0)
     res = summary(sorted(recs, key=lambda r: r["trial"]), opts, time.perf_counter() - t0,
                   runner.skipped_kinds)
     if opts.json:
