@@ -156,6 +156,8 @@ CRASHY = textwrap.dedent("""
             os.kill(os.getpid(), signal.SIGKILL)      # what the out-of-memory killer does
         if x == "hang":
             time.sleep(3600)
+        if x == "pid":
+            return os.getpid()
         return x
 """)
 
@@ -203,6 +205,42 @@ def test_dead_and_hung_jobs_are_recorded_and_the_rest_run(tmp_path):
     assert res["1"]["kind"] == "error" and "SIGSEGV" in res["1"]["message"]
     assert res["3"]["kind"] == "error" and "SIGKILL" in res["3"]["message"]
     assert res["4"]["kind"] == "timeout" and "5" in res["4"]["message"]
+
+
+def test_a_terminated_command_stops_its_workers(tmp_path):
+    """SIGTERM to a command running a pool (as `kill` or a scheduler sends it): exit status 143,
+    one line, and no worker process left running its job."""
+    (tmp_path / "crashy.py").write_text(CRASHY)
+    script = textwrap.dedent("""
+        import sys
+        import crashy
+        from station.commands import common
+        from station.runtime import jobs
+
+        def body():
+            for i, r in jobs.map_jobs(crashy.job, ["pid", "pid", "hang", "hang"], workers=2):
+                print(r, flush=True)
+        sys.exit(common.run("t", body))
+    """)
+    env = _env()
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), env["PYTHONPATH"]])
+    p = subprocess.Popen([sys.executable, "-c", script], cwd=tmp_path, env=env, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        pids = {int(p.stdout.readline()), int(p.stdout.readline())}   # both workers are up
+        time.sleep(1.0)                                                # and in their hung job
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=20)
+        time.sleep(0.5)
+        alive = [pid for pid in pids if os.path.exists(f"/proc/{pid}") and
+                 "zombie" not in open(f"/proc/{pid}/status").read().lower()]
+    finally:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)       # whatever is left of the group (a failed run)
+        except ProcessLookupError:
+            pass
+    assert p.returncode == 143 and err.strip() == "t: terminated", err
+    assert not alive, f"worker processes {alive} outlived the terminated command"
 
 
 # ---- soak bookkeeping (the trials themselves are stubbed: a real soak is `grasp-station soak`) ---

@@ -181,10 +181,29 @@ def load_station_config(path: str | None):
 
 
 # ---------------------------------------------------------------------- running a command
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that cleanup runs (worker processes stopped)."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def run(prog: str, body: Callable[[], int | None]) -> int:
-    """Run a command's body; a user error is one line on stderr and exit status 2."""
+    """Run a command's body; a user error is one line on stderr and exit status 2.
+
+    SIGTERM (``kill``, a scheduler's stop) ends the command like Ctrl-C does: ``finally`` blocks
+    run, so worker pools stop their processes instead of leaving them orphaned (exit status 143)."""
+    import signal
+    import threading
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main else None
     try:
         return int(body() or 0)
+    except Terminated:
+        print(f"{prog}: terminated", file=sys.stderr)
+        return 143
     except UsageError as e:
         print(f"{prog}: {e}", file=sys.stderr)
         return 2
@@ -195,6 +214,9 @@ def run(prog: str, body: Callable[[], int | None]) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def objects_arg(values: list[str]):
