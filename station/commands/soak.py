@@ -41,7 +41,7 @@ def parser() -> argparse.ArgumentParser:
                    help=f"comma-separated grasp sources (default {','.join(DEFAULT_SOURCES)})")
     p.add_argument("--policies", default="top1,center", help="comma-separated (default top1,center)")
     p.add_argument("--wall-limit", type=common.float_in(1.0), default=300.0,
-                   help="seconds per trial, then it is a timeout (default 300)")
+                   help="seconds per object on the table (a clearing of N: N times it), then the trial is a timeout (default 300)")
     p.add_argument("--mesh-dir", default=None, help="where the generated user meshes go "
                    "(default: the object cache's soak-meshes/)")
     common.add_json(p, "out/soak.json")

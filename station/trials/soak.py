@@ -167,7 +167,7 @@ class SoakOptions:
     sources: tuple = DEFAULT_SOURCES
     policies: tuple = POLICIES
     multi_fraction: float = 0.5          # chance a trial is a table of 2..max_count (else 1)
-    wall_limit_s: float = 300.0          # per trial
+    wall_limit_s: float = 300.0          # per object on the table (a pick trial: one object)
     mesh_dir: str | None = None          # user mesh files (default: <cache>/soak-meshes)
     jsonl: str = "out/soak.jsonl"
     json: str | None = "out/soak.json"
@@ -322,7 +322,7 @@ class SoakRunner:
                                         bin_spec=BinSpec())
         rec["build_s"] = env.build_s
         rec["phase"] = "trial"
-        left = max(1.0, self.opts.wall_limit_s - (time.perf_counter() - w0))
+        left = max(1.0, self.opts.wall_limit_s * t.count - (time.perf_counter() - w0))
         r = clear_table(env, t.seed, wall_limit_s=left)
         n = len(r.objects)
         if r.stop_reason == "error":
@@ -380,7 +380,7 @@ def _trials(opts: SoakOptions, runner: SoakRunner, todo: list[int]):
 
     for i, rec in map_jobs(soak_job, [(opts, k) for k in todo], opts.workers, isolate=True,
                            maxtasksperchild=opts.recycle_every, failures="yield",
-                           job_timeout_s=opts.wall_limit_s + WORKER_STARTUP_S):
+                           job_timeout_s=opts.wall_limit_s * opts.max_count + WORKER_STARTUP_S):
         k = todo[i]
         yield k, (lost_record(runner.plan(k), rec) if isinstance(rec, JobFailure) else rec)
 
