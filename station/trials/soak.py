@@ -194,6 +194,12 @@ class SoakTrial:
     def mode(self) -> str:
         return "pick" if self.count == 1 else "clear"
 
+    def record(self, reason: str, message: str, phase: str) -> dict:
+        """The start of this trial's JSONL record (what it was, and how it ended so far)."""
+        return {"trial": self.index, "kind": self.kind, "count": self.count, "mode": self.mode,
+                "source": self.source, "policy": self.policy, "seed": self.seed, "objects": [],
+                "reason": reason, "message": message, "phase": phase}
+
 
 def plan_trial(opts: SoakOptions, index: int, kinds: tuple, n_user_files: int,
                categories: tuple = ()) -> SoakTrial:
@@ -276,9 +282,7 @@ class SoakRunner:
         raise ValueError(f"unknown object kind {t.kind!r}")
 
     def run(self, t: SoakTrial) -> dict:
-        rec = {"trial": t.index, "kind": t.kind, "count": t.count, "mode": t.mode,
-               "source": t.source, "policy": t.policy, "seed": t.seed, "objects": [],
-               "reason": "error", "message": "", "phase": "objects"}
+        rec = t.record("error", "", "objects")
         w0 = time.perf_counter()
         try:
             specs = self.specs(t)
@@ -361,9 +365,7 @@ def soak_job(job: tuple[SoakOptions, int]) -> dict:
 
 def lost_record(t: SoakTrial, failure) -> dict:
     """The record of trial ``t`` whose worker process died or hung (a ``JobFailure``)."""
-    return {"trial": t.index, "kind": t.kind, "count": t.count, "mode": t.mode, "source": t.source,
-            "policy": t.policy, "seed": t.seed, "objects": [], "reason": failure.kind,
-            "message": f"the trial's {failure.message}", "phase": "worker", "wall_s": 0.0}
+    return t.record(failure.kind, f"the trial's {failure.message}", "worker") | {"wall_s": 0.0}
 
 
 def _trials(opts: SoakOptions, runner: SoakRunner, todo: list[int]):
@@ -432,8 +434,7 @@ def memory_summary(recs: list[dict]) -> dict:
     lives = list(by_worker.values())
     growth = [vs[-1] - vs[0] for vs in lives]
     slopes = [100.0 * (vs[-1] - vs[0]) / (len(vs) - 1) for vs in lives if len(vs) > 1]
-    first = lives[0]
-    info.update(first_mb=first[0], last_mb=lives[-1][-1], peak_mb=max(vals),
+    info.update(first_mb=lives[0][0], last_mb=lives[-1][-1], peak_mb=max(vals),
                 growth_mb=max(growth), growth_mean_per_worker_mb=sum(growth) / len(growth),
                 longest_worker_trials=max(len(vs) for vs in lives),
                 growth_per_100_trials_mb=sum(slopes) / len(slopes) if slopes else 0.0)
