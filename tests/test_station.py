@@ -159,6 +159,21 @@ def test_depth_matches_known_geometry():
     assert cap.rgb.dtype == np.uint8 and cap.rgb.shape == (480, 640, 3)
 
 
+def test_an_object_dropped_off_the_table_comes_to_rest_on_the_floor():
+    """The soak's two NaN blow-ups were objects in endless free fall: now there is a floor."""
+    cfg = StationConfig().with_robot(include=False)
+    st = build_station(cfg, objects=[BoxSpec("box", 3, (0.05, 0.05, 0.05), 0.1)])
+    ctx = st.diagram.CreateDefaultContext()
+    set_object_poses(st, ctx, {3: RigidTransform([1.3, 0.0, 0.10]).GetAsMatrix4()})  # past the edge
+    sim = Simulator(st.diagram, ctx)
+    sim.AdvanceTo(2.0)
+    pc = st.plant_context(ctx)
+    p = st.plant.EvalBodyPoseInWorld(pc, st.objects[0].body).translation()
+    v = st.plant.EvalBodySpatialVelocityInWorld(pc, st.objects[0].body)
+    assert p[2] == pytest.approx(-0.75 + 0.025, abs=0.005)
+    assert np.linalg.norm(v.translational()) < 0.01 and np.linalg.norm(v.rotational()) < 0.1
+
+
 def test_home_pose_keeps_arm_out_of_view(robot_station):
     ctx = robot_station.diagram.CreateDefaultContext()
     label_raw = robot_station.diagram.GetOutputPort("camera.label_image").Eval(ctx).data
