@@ -34,6 +34,9 @@ def _cases(d):
         (["pick", "--json", str(d / "a_file" / "pick.json")], "a_file"),
         (["pick", "--workers", "0", "--json", old], "--workers"),
         (["pick", "--wall-limit", "nan", "--json", old], "--wall-limit"),
+        (["pick", "--weights", str(d / "missing.pt"), "--json", old], "missing.pt"),
+        (["pick", "--source", "geometric", "--weights", old, "--json", old], "--weights"),
+        (["pick", "--sources", "ggcnn,grconvnet", "--weights", old, "--json", old], "--weights"),
         (["validate-labels", "--placements", "0", "--json", old], "--placements"),
         (["validate-labels", "--config", str(d / "bad.yaml"), "--json", old], "bad.yaml"),
         (["clear", "--count", "0", "--json", old], "--count"),
@@ -52,7 +55,7 @@ def _cases(d):
     ]
 
 
-@pytest.mark.parametrize("index", range(25))
+@pytest.mark.parametrize("index", range(28))
 def test_bad_input_is_one_line_and_exit_2(files, capsys, index):
     cases = _cases(files)
     argv, needle = cases[index]
@@ -68,7 +71,7 @@ def test_bad_input_is_one_line_and_exit_2(files, capsys, index):
 
 
 def test_every_case_is_listed(files):
-    assert len(_cases(files)) == 25
+    assert len(_cases(files)) == 28
 
 
 def test_help_lists_every_command(capsys):

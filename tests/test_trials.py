@@ -101,3 +101,29 @@ def test_oracle_needs_ground_truth_and_gets_nothing_else():
                       CameraIntrinsics(), np.eye(4))
     with pytest.raises(ValueError, match="ground_truth"):
         oracle.grasps(obs)
+
+
+def test_pick_weights_option_reaches_the_detector(tmp_path, monkeypatch):
+    """``pick --weights F``: the trials' detector is loaded from F (not the shipped file)."""
+    import shutil
+
+    from perception.detector import DEFAULT_WEIGHTS, Detector
+    from station import cli
+
+    mine = tmp_path / "mine.pt"
+    shutil.copy(DEFAULT_WEIGHTS, mine)
+    loaded = []
+    real = Detector.from_pretrained.__func__
+
+    def spy(cls, path=None, *a, **kw):
+        loaded.append(str(path))
+        return real(cls, path, *a, **kw)
+
+    monkeypatch.setattr(Detector, "from_pretrained", classmethod(spy))
+    out = tmp_path / "pick.json"
+    code = cli.main(["pick", "--source", "detector", "--weights", str(mine), "--only", "stapler",
+                     "--trials", "1", "--policy", "top1", "--workers", "1", "--json", str(out)])
+    assert code == 0
+    assert loaded == [str(mine)]
+    trials = json.loads(out.read_text())["trials"]
+    assert len(trials) == 1 and trials[0]["source"] == "detector"

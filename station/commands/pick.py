@@ -31,6 +31,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--sources", default=None,
                    help="comma-separated sources compared in one run on the same seeds, e.g. "
                         "detector,oracle,geometric (overrides --source)")
+    common.add_weights(p)
     common.add_objects(p)
     p.add_argument("--only", nargs="*", default=None, help="only objects whose name contains these")
     p.add_argument("--trials", type=common.positive_int, default=10,
@@ -63,11 +64,7 @@ def _run(args) -> int:
     config = common.load_station_config(args.config)
     if args.json:
         common.output_file(args.json)
-    if "detector" in sources:
-        common.detector_weights(None)
-    for name in sources:
-        if name in PEER_SOURCES:
-            check_peer_weights(name)
+    options = source_options(sources, args.weights)
     ray = common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))
     workers = common.default_workers(args.workers, serial=bool(args.meshcat or args.record))
     meshcat = common.start_viewer(args.meshcat, args.record)
@@ -78,7 +75,8 @@ def _run(args) -> int:
         rs = run_protocol(objects, args.trials, policies, source, args.seed, workers,
                           config.to_yaml(), args.wall_limit, args.only, True, meshcat,
                           closed_loop=not args.open_loop,
-                          record=args.record if source == sources[0] else None, ray_address=ray)
+                          record=args.record if source == sources[0] else None, ray_address=ray,
+                          source_options=options.get(source))
         if not rs:
             raise common.UsageError(f"--only {' '.join(args.only or [])}: matches no object")
         summaries[source] = summarize(rs)
@@ -100,6 +98,27 @@ def _run(args) -> int:
                                "trials": results})
         print(f"wrote {args.json}")
     return 0
+
+
+def source_options(sources: list[str], weights: str | None) -> dict[str, dict]:
+    """Check every source's weights before anything is built; ``--weights`` goes to the
+    detector, or to the one peer source when it is the only source that loads weights."""
+    loaders = [s for s in sources if s == "detector" or s in PEER_SOURCES]
+    if weights is not None and not loaders:
+        raise common.UsageError(f"--weights: none of the sources {', '.join(sources)} loads weights")
+    target = "detector" if "detector" in loaders else (loaders[0] if len(loaders) == 1 else None)
+    if weights is not None and target is None:
+        raise common.UsageError(f"--weights: several peer sources ({', '.join(loaders)}); "
+                                "compare them with their shipped weights, or one at a time")
+    out: dict[str, dict] = {}
+    for name in loaders:
+        mine = weights if name == target else None
+        if name == "detector":
+            out[name] = {"weights": common.detector_weights(mine)}
+        else:
+            check_peer_weights(name, mine)
+            out[name] = {"weights": mine}
+    return out
 
 
 def check_peer_weights(name: str, weights: str | None = None) -> None:

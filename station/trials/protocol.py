@@ -50,6 +50,7 @@ class TrialJob:
     config_yaml: str | None
     wall_limit_s: float
     closed_loop: bool
+    source_options: dict | None = None      # e.g. {"weights": path} for a detector source
 
 
 def _config(config_yaml: str | None) -> StationConfig:
@@ -60,7 +61,11 @@ def _config(config_yaml: str | None) -> StationConfig:
 JOB_STARTUP_S = 120.0    # a fresh worker imports torch + Drake and builds its station first
 
 _WORKER_EXECUTORS: dict = {}
-_WORKER_SOURCES: dict[str, GraspSource] = {}
+_WORKER_SOURCES: dict[tuple, GraspSource] = {}
+
+
+def _source_key(job: TrialJob) -> tuple:
+    return job.source, tuple(sorted((job.source_options or {}).items()))
 
 
 def _job(job: TrialJob) -> dict:
@@ -71,9 +76,10 @@ def _job(job: TrialJob) -> dict:
         _WORKER_EXECUTORS[job.obj_index] = make_executor(
             job.closed_loop, _config(job.config_yaml), spec)
     executor = _WORKER_EXECUTORS[job.obj_index]
-    if job.source not in _WORKER_SOURCES:
-        _WORKER_SOURCES[job.source] = make_source(job.source, seed=job.seed)
-    r = run_trial(executor, _WORKER_SOURCES[job.source], 0, job.trial, job.seed, job.policy,
+    key = _source_key(job)
+    if key not in _WORKER_SOURCES:
+        _WORKER_SOURCES[key] = make_source(job.source, seed=job.seed, **(job.source_options or {}))
+    r = run_trial(executor, _WORKER_SOURCES[key], 0, job.trial, job.seed, job.policy,
                   job.source, job.wall_limit_s)
     r.timing["build_s"] = executor.build_s
     return r.to_dict()
@@ -83,17 +89,20 @@ def run_protocol(objects_arg="household", trials: int = 10, policies=("top1",), 
                  seed: int = 0, workers: int = 1, config_yaml: str | None = None,
                  wall_limit_s: float = 120.0, object_filter=None, progress=True,
                  meshcat=None, closed_loop: bool = False, record=None,
-                 ray_address: str | None = None) -> list[dict]:
-    """Every (policy, object, trial) job; results in job order whatever the number of workers."""
+                 ray_address: str | None = None, source_options: dict | None = None) -> list[dict]:
+    """Every (policy, object, trial) job; results in job order whatever the number of workers.
+    ``source_options``: passed to the source's factory (``make_source``), e.g. ``weights``."""
     specs = object_set(objects_arg, seed)
-    jobs = [TrialJob(i, k, seed, policy, source, objects_arg, config_yaml, wall_limit_s, closed_loop)
+    options = {k: v for k, v in (source_options or {}).items() if v is not None} or None
+    jobs = [TrialJob(i, k, seed, policy, source, objects_arg, config_yaml, wall_limit_s, closed_loop,
+                     options)
             for policy in policies for i, spec in enumerate(specs)
             if not object_filter or any(f in spec.name for f in object_filter)
             for k in range(trials)]
     results: list[dict] = []
     t0 = time.perf_counter()
     if (workers <= 1 and not ray_address) or meshcat is not None:
-        src = make_source(source, seed=seed)
+        src = make_source(source, seed=seed, **(options or {}))
         cfg = _config(config_yaml)
         executor, index = None, None
         for job in jobs:
