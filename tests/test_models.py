@@ -99,14 +99,15 @@ def test_wsg_matches_gripper_geometry():
         assert faces[1] - faces[0] == pytest.approx(2 * q)
 
 
-def test_table_top_is_at_z0():
+def test_table_top_is_at_z0_and_the_floor_where_the_legs_end():
     plant, sg, (table,) = _plant("table")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table_top"))
     plant.Finalize()
     inspector = sg.model_inspector()
-    (gid,) = plant.GetCollisionGeometriesForBody(plant.GetBodyByName("table_top"))
-    box = inspector.GetShape(gid)
-    assert isinstance(box, Box)
-    top = inspector.GetPoseInFrame(gid).translation()[2] + box.size()[2] / 2
-    assert top == pytest.approx(0.0)
-    assert inspector.GetProximityProperties(gid) is not None
+    tops = {}
+    for gid in plant.GetCollisionGeometriesForBody(plant.GetBodyByName("table_top")):
+        box = inspector.GetShape(gid)
+        assert isinstance(box, Box) and inspector.GetProximityProperties(gid) is not None
+        tops[inspector.GetName(gid).split("::")[-1]] = (
+            inspector.GetPoseInFrame(gid).translation()[2] + box.size()[2] / 2)
+    assert tops == {"top_collision": pytest.approx(0.0), "floor_collision": pytest.approx(-0.75)}
