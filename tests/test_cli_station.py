@@ -42,6 +42,7 @@ def _cases(d):
         (["clear", "--count", "0", "--json", old], "--count"),
         (["clear", "--count", "11", "--json", old], "--count"),
         (["clear", "--weights", str(d / "missing.pt"), "--json", old], "missing.pt"),
+        (["clear", "--source", "oracle", "--weights", old, "--json", old], "--weights"),
         (["clear", "--config", str(d / "bad.yaml"), "--json", old], "bad.yaml"),
         (["scene", "--count", "500", "--out", str(d / "scene")], "--count"),
         (["scene", "--config", str(d / "bad.yaml"), "--out", str(d / "scene")], "bad.yaml"),
@@ -55,7 +56,7 @@ def _cases(d):
     ]
 
 
-@pytest.mark.parametrize("index", range(28))
+@pytest.mark.parametrize("index", range(29))
 def test_bad_input_is_one_line_and_exit_2(files, capsys, index):
     cases = _cases(files)
     argv, needle = cases[index]
@@ -71,7 +72,7 @@ def test_bad_input_is_one_line_and_exit_2(files, capsys, index):
 
 
 def test_every_case_is_listed(files):
-    assert len(_cases(files)) == 28
+    assert len(_cases(files)) == 29
 
 
 def test_help_lists_every_command(capsys):

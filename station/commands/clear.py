@@ -18,8 +18,7 @@ import station.loop.sources  # noqa: F401  (registers the station's grasp source
 from perception.reporting import write_json
 from planning.grasp_source import source_names
 from station.commands import common
-from station.commands.pick import check_peer_weights
-from station.loop.sources import PEER_SOURCES
+from station.commands.pick import sources_weights
 from station.sim.meshcat import save_recording, start_recording
 from station.trials.clearing import (
     ClearJob,
@@ -68,13 +67,7 @@ def _run(args) -> int:
     objects = common.objects_arg(args.objects)
     if args.json:
         common.output_file(args.json)
-    source_options = {}
-    if args.source == "detector":
-        source_options["weights"] = common.detector_weights(args.weights)
-    elif args.source in PEER_SOURCES:
-        check_peer_weights(args.source, args.weights)
-        if args.weights:
-            source_options["weights"] = args.weights
+    source_options = sources_weights([args.source], args.weights).get(args.source, {})
     if args.seeds is not None or args.ray:
         return _run_jobs(args, cfg, objects, source_options)
     meshcat = common.start_viewer(args.meshcat, args.record)

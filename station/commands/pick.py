@@ -64,7 +64,7 @@ def _run(args) -> int:
     config = common.load_station_config(args.config)
     if args.json:
         common.output_file(args.json)
-    options = source_options(sources, args.weights)
+    options = sources_weights(sources, args.weights)
     ray = common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))
     workers = common.default_workers(args.workers, serial=bool(args.meshcat or args.record))
     meshcat = common.start_viewer(args.meshcat, args.record)
@@ -100,7 +100,7 @@ def _run(args) -> int:
     return 0
 
 
-def source_options(sources: list[str], weights: str | None) -> dict[str, dict]:
+def sources_weights(sources: list[str], weights: str | None) -> dict[str, dict]:
     """Check every source's weights before anything is built; ``--weights`` goes to the
     detector, or to the one peer source when it is the only source that loads weights."""
     loaders = [s for s in sources if s == "detector" or s in PEER_SOURCES]

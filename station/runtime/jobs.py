@@ -58,9 +58,10 @@ def map_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 1, *,
 
     ``workers <= 1`` runs in this process (no pickling, a debugger works; no protection from a
     crash or a hang) unless ``isolate``: then even one job runs in a spawned worker. ``ordered``
-    yields in job order; otherwise in completion order. An exception raised by a job is raised here. A lost job (its worker died or ran past ``job_timeout_s``)
-    raises ``JobLostError``, or with ``failures="yield"`` is yielded as a ``JobFailure``. With
-    ``ray_address`` every job is a Ray task, whatever ``workers`` (see the module docstring).
+    yields in job order; otherwise in completion order. An exception raised by a job is raised
+    here. A lost job (its worker died or ran past ``job_timeout_s``) raises ``JobLostError``, or
+    with ``failures="yield"`` is yielded as a ``JobFailure``. With ``ray_address`` every job is a
+    Ray task, whatever ``workers`` (see the module docstring).
     """
     indexed: list[tuple[int, Any]] = list(enumerate(jobs))
     if ray_address:
