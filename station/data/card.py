@@ -34,12 +34,17 @@ def code_commit() -> str:
     return sha + ("+dirty" if dirty else "")
 
 
-def log_run(root: Path, wall_s: float, written: int, workers: int, command: str) -> list[dict]:
-    """Append one generation run to ``root/generation_runs.json`` (a resumed dataset has several)."""
+def log_run(root: Path, wall_s: float, written: int, workers: int, command: str,
+            kind: str = "generate") -> list[dict]:
+    """Append one run to ``root/generation_runs.json`` (a resumed dataset has several); ``kind``
+    "relabel" for ``grasp-station dataset relabel``."""
     path = root / RUNS
     runs = json.loads(path.read_text()) if path.is_file() else []
-    runs.append({"finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_s": round(wall_s, 1),
-                 "written": written, "workers": workers, "command": command, "commit": code_commit()})
+    run = {"finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_s": round(wall_s, 1),
+           "written": written, "workers": workers, "command": command, "commit": code_commit()}
+    if kind != "generate":
+        run["kind"] = kind
+    runs.append(run)
     write_json(path, runs)
     return runs
 
@@ -64,6 +69,8 @@ def class_table(manifest: dict, positives_by_object: dict[str, int]) -> list[dic
 def card_text(manifest: dict, classes: list[dict], runs: list[dict], name: str) -> str:
     c = manifest["counts"]
     gen = manifest["generator"]
+    relabels = [r for r in runs if r.get("kind") == "relabel"]
+    runs = [r for r in runs if r.get("kind", "generate") == "generate"]
     wall = sum(r["wall_s"] for r in runs)
     lines = [f"# Dataset card: {name}", "",
              "Synthetic multi-object RG-D grasp data made by grasp-station's generator "
@@ -76,6 +83,8 @@ def card_text(manifest: dict, classes: list[dict], runs: list[dict], name: str) 
              f"({c['images'] / max(wall, 1e-9):.2f} images/s): "
              + "; ".join(f"{r['finished']} {r['wall_s'] / 60:.1f} min, {r['written']} images written, "
                          f"{r['workers']} workers" for r in runs) + ".",
+             *[f"- Relabelled {r['finished']} by code {r['commit']} in {r['wall_s'] / 60:.1f} min "
+               f"(`{r['command']}`): the labels below are this code's." for r in relabels],
              "", "## Counts", "",
              "| images | scenes | empty images | positives | negatives | image-wise train / test | "
              "object-wise train / test |", "|---|---|---|---|---|---|---|",

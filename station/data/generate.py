@@ -48,6 +48,7 @@ from station.data.spec import (
     scene_plan,
 )
 from station.data.views import BrokenViewError, check_view, recolour, set_camera
+from station.labels.label_types import SceneLabels
 from station.labels.labelling import label_objects_3d
 from station.labels.projection import project_labels
 from station.runtime.jobs import map_jobs
@@ -164,7 +165,7 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
     on_table = [(sp, poses[sp.object_id]) for sp in specs if poses[sp.object_id][2, 3] > -0.02]
     t2 = time.perf_counter()
     tm["settle"] = t2 - t1
-    labels3d = label_objects_3d(on_table, rng=np.random.default_rng([cfg.seed, s, 2]), table_z=0.0)
+    labels3d = scene_labels(cfg, s, on_table)
     tm["label"] = time.perf_counter() - t2
     stats["objects"] = len(on_table)
     stats["grasps_3d"] = [(o.name, len(o.grasps)) for o in labels3d.objects]
@@ -227,16 +228,27 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
     return stats
 
 
-def _sample_meta(iid, s, v, is_test, intr, view, config, on_table, proj, settle) -> dict:
-    """The sample JSON (docs/dataset_format.md, with the generator's added fields)."""
+def scene_labels(cfg: GenConfig, s: int, on_table) -> SceneLabels:
+    """The 3-D labels of settled scene ``s`` (its objects on the table); seeded by (seed, s)."""
+    return label_objects_3d(on_table, rng=np.random.default_rng([cfg.seed, s, 2]), table_z=0.0)
+
+
+def label_fields(proj: SceneLabels) -> dict:
+    """A sample JSON's label fields for one view's projected labels (docs/dataset_format.md)."""
     pos, neg, g3p, g3n = [], [], [], []
-    bg = config.camera.background
     for o in proj.objects:
         pos += [_grasp_record(g, {"quality": round(float(g3.quality), 4)})
                 for g, g3 in zip(o.positives, o.grasps)]
         neg += [_grasp_record(g, {"reason": g3.reason}) for g, g3 in zip(o.negatives, o.negative_grasps)]
         g3p += [g3.to_dict() for g3 in o.grasps]
         g3n += [g3.to_dict() for g3 in o.negative_grasps]
+    return {"positives": pos, "negatives": neg, "grasps_3d": g3p, "negatives_3d": g3n}
+
+
+def _sample_meta(iid, s, v, is_test, intr, view, config, on_table, proj, settle) -> dict:
+    """The sample JSON (docs/dataset_format.md, with the generator's added fields)."""
+    bg = config.camera.background
+    lab = label_fields(proj)
     return {
         "id": iid, "scene": s, "view": v,
         "intrinsics": intr.to_dict(),
@@ -245,12 +257,12 @@ def _sample_meta(iid, s, v, is_test, intr, view, config, on_table, proj, settle)
         "objects": [{"object_id": int(sp.object_id), "name": sp.name, "source": sp.source,
                      "generator": sp.generator,
                      "X_WO": np.asarray(X).tolist()} for sp, X in on_table],
-        "positives": pos,
-        "negatives": neg,
+        "positives": lab["positives"],
+        "negatives": lab["negatives"],
         # extra fields (docs/dataset_format.md, "Fields added by the generator")
         "split_object": "test" if is_test else "train",
-        "grasps_3d": g3p,
-        "negatives_3d": g3n,
+        "grasps_3d": lab["grasps_3d"],
+        "negatives_3d": lab["negatives_3d"],
         "appearance": {"object_rgba": {str(k): list(c) for k, c in view.object_rgba.items()},
                        "table_rgba": list(view.table_rgba),
                        "background_rgb": [bg.r(), bg.g(), bg.b()],

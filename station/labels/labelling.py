@@ -22,6 +22,7 @@ import numpy as np
 from perception.camera import CameraIntrinsics
 from planning.gripper import WSG50, GripperGeometry
 from station.labels.antipodal import AntipodalScene
+from station.labels.execution import ExecutionCheck
 from station.labels.geometry import closing_yaw, rotate_about_z_G, shift_G
 from station.labels.label_types import (
     Grasp3D,
@@ -81,6 +82,7 @@ def label_objects_3d(objects, gripper: GripperGeometry = WSG50, rng: np.random.G
     rng = rng if rng is not None else np.random.default_rng(0)
     objects = list(objects)
     scene = AntipodalScene(objects, gripper, table_z, params, rng)
+    check = ExecutionCheck(scene, gripper, params) if params.judge_at_planner_pose and objects else None
     out = []
     for k, (spec, _X) in enumerate(objects):
         oid = int(spec.object_id)
@@ -90,6 +92,8 @@ def label_objects_3d(objects, gripper: GripperGeometry = WSG50, rng: np.random.G
                                         params.max_grasps_per_object)
         ol.grasps = [Grasp3D(X, w, pre, oid, q) for q, X, w, pre in kept]
         negs = _negatives(scene, k, kept, failed, params, rng)
+        if check is not None:
+            kept, negs = _as_executed(check, k, kept, negs, params)
         ol.negative_grasps = [Grasp3D(X, w, pre, oid, 0.0, reason) for _, X, w, pre, reason in negs]
         out.append(ol)
     return SceneLabels(out)
@@ -136,6 +140,16 @@ def _check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, pa
         width = info.get("width", w_ray)
         failed.append((reason, X, width, pre))
     return good, failed
+
+
+def _as_executed(check: ExecutionCheck, k: int, kept: list[tuple], negs: list[tuple],
+                 params: LabellerParams) -> tuple[list[tuple], list[tuple]]:
+    """Positives that pass and negatives that fail at the pose the planner makes of their
+    rectangle (station/labels/execution.py); a rectangle the planner cannot place keeps its label."""
+    d = 2 * params.draw_margin_m
+    pos = [c for c in kept if check.reason(k, c[1], c[2] + d) in (LabelReason.OK, None)]
+    neg = [c for c in negs if check.reason(k, c[1], max(c[2], params.min_width_m) + d) != LabelReason.OK]
+    return pos, neg
 
 
 def _negatives(scene: AntipodalScene, k: int, kept: list[tuple], failed: list[tuple],
