@@ -75,7 +75,7 @@ def test_the_check_judges_the_pose_the_planner_makes_of_the_rectangle():
     assert check.reason(0, X_low, 0.076) == scene.evaluate(0, pose.X_WG, pose.opening_m)[0]
 
 
-def test_labels_agree_with_the_check_at_the_planner_pose():
+def test_negatives_fail_at_the_planner_pose_and_positives_are_kept():
     objs = [_at(_bottle(), 1, (0.0, 0.0)), _at(trimesh.creation.box((0.12, 0.05, 0.04)), 2, (0.16, 0.0))]
     params = LabellerParams()
     judged = label_objects_3d(objs, WSG50, np.random.default_rng(0), 0.0, params)
@@ -87,8 +87,7 @@ def test_labels_agree_with_the_check_at_the_planner_pose():
     passing = 0
     for k, (ol, ol_raw) in enumerate(zip(judged.objects, raw.objects)):
         assert ol.grasps, ol.name
-        for g3 in ol.grasps:
-            assert check.reason(k, g3.X_WG, g3.opening_m + d) in (LabelReason.OK, None)
+        assert [g.X_WG.tolist() for g in ol.grasps] == [g.X_WG.tolist() for g in ol_raw.grasps]
         for g3 in ol.negative_grasps:
             assert check.reason(k, g3.X_WG, max(g3.opening_m, params.min_width_m) + d) != LabelReason.OK
         passing += sum(check.reason(k, g3.X_WG, max(g3.opening_m, params.min_width_m) + d)

@@ -5,14 +5,16 @@ reads both from the depth image (pads 25 mm under the surface seen at the rectan
 finger-landing rule, an opening from the drawn width and the scanned extent). The antipodal check
 judges the labeller's own pose, often another one: a standing bottle's low, wide proposal fails by
 collision while the planner, at the same rectangle, grasps the neck and lifts (8 of 13 `collision`
-negatives on the bottle lifted with the arm). So every label is re-judged at the planner's pose:
+negatives on the bottle lifted with the arm). So every negative is re-judged at the planner's pose:
 
 1. ``TopDownView`` renders the scene's meshes into a depth image of a virtual camera straight above
    (a z-buffer of the triangles, noise-free, the table everywhere else);
 2. each 3-D label is drawn as its rectangle in that view (station/labels/projection.py) and
    back-projected by the planner's own function into (X_WG, opening);
-3. the antipodal check of that pose decides: a positive stays only if it passes, a negative only
-   if it fails.
+3. the antipodal check of that pose decides: a negative stays only if it fails there too.
+
+Positives are not re-judged (station/labels/labelling.py says why: the check is stricter than
+physics, which is safe only for a failure).
 
 Pure numpy / trimesh (no Drake).
 """

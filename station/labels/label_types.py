@@ -50,7 +50,7 @@ class LabellerParams:
     max_negatives_per_object: int = 40
     patch_tolerance_m: float = 0.002     # points within this of the extreme form the contact patch
     min_rect_px: float = 3.0
-    judge_at_planner_pose: bool = True   # re-judge each label at the pose the planner makes of it
+    judge_at_planner_pose: bool = True   # a negative must also fail at the pose the planner makes of it
 
 
 @dataclass

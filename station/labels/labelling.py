@@ -93,7 +93,7 @@ def label_objects_3d(objects, gripper: GripperGeometry = WSG50, rng: np.random.G
         ol.grasps = [Grasp3D(X, w, pre, oid, q) for q, X, w, pre in kept]
         negs = _negatives(scene, k, kept, failed, params, rng)
         if check is not None:
-            kept, negs = _as_executed(check, k, kept, negs, params)
+            negs = _failing_as_executed(check, k, negs, params)
         ol.negative_grasps = [Grasp3D(X, w, pre, oid, 0.0, reason) for _, X, w, pre, reason in negs]
         out.append(ol)
     return SceneLabels(out)
@@ -142,14 +142,18 @@ def _check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, pa
     return good, failed
 
 
-def _as_executed(check: ExecutionCheck, k: int, kept: list[tuple], negs: list[tuple],
-                 params: LabellerParams) -> tuple[list[tuple], list[tuple]]:
-    """Positives that pass and negatives that fail at the pose the planner makes of their
-    rectangle (station/labels/execution.py); a rectangle the planner cannot place keeps its label."""
+def _failing_as_executed(check: ExecutionCheck, k: int, negs: list[tuple],
+                         params: LabellerParams) -> list[tuple]:
+    """The negatives that also fail at the pose the planner makes of their rectangle
+    (station/labels/execution.py); one the planner cannot place keeps its label.
+
+    Positives are not re-judged: at the planner's pose the check rejects most bowl positives
+    (a sloped wall: `not_antipodal`; the finger column grazing the rim: `collision`), yet 13 of 13
+    bowl positives lifted with the arm. The check (mu 0.5, any point in the finger column) is
+    stricter than physics (pads at mu 1.0 that nudge what they graze), which is safe for a
+    negative's failure and wrong for a positive's."""
     d = 2 * params.draw_margin_m
-    pos = [c for c in kept if check.reason(k, c[1], c[2] + d) in (LabelReason.OK, None)]
-    neg = [c for c in negs if check.reason(k, c[1], max(c[2], params.min_width_m) + d) != LabelReason.OK]
-    return pos, neg
+    return [c for c in negs if check.reason(k, c[1], max(c[2], params.min_width_m) + d) != LabelReason.OK]
 
 
 def _negatives(scene: AntipodalScene, k: int, kept: list[tuple], failed: list[tuple],
