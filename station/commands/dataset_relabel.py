@@ -11,7 +11,14 @@ from __future__ import annotations
 
 import shlex
 
-from station.commands.common import Parser, UsageError, add_workers, default_workers, existing_dir, run
+from station.commands.common import (
+    Parser,
+    UsageError,
+    add_workers,
+    default_workers,
+    existing_dir,
+    run,
+)
 
 PROG = "grasp-station dataset relabel"
 

@@ -39,23 +39,20 @@ def dataset_config(root: Path) -> tuple[GenConfig, Engine]:
     return GenConfig(**{**g, "out": str(root), "command": m.get("command", "")}), engine
 
 
-def relabel_scene(cfg: GenConfig, s: int) -> dict:
-    """Rewrite the label fields of scene ``s``'s sample JSONs; returns {scene, positives, negatives}."""
+def relabel_scene(cfg: GenConfig, s: int) -> int:
+    """Rewrite the label fields of scene ``s``'s sample JSONs; returns ``s``."""
     root = Path(cfg.out)
     ids = [image_id(cfg, s, v) for v in range(cfg.views)]
     metas = [files.load_meta(root, i) for i in ids]
     on_table = [(object_spec(int(o["object_id"]), cfg.seed), np.asarray(o["X_WO"], dtype=float))
                 for o in metas[0]["objects"]]
     labels3d = scene_labels(cfg, s, on_table)
-    n_pos = n_neg = 0
     for iid, meta in zip(ids, metas):
         proj = project_labels(labels3d, CameraIntrinsics.from_dict(meta["intrinsics"]),
                               np.asarray(meta["X_WC"], dtype=float))
         meta.update(label_fields(proj))
         files.write_sample_json(root / "images" / f"{iid}.json", meta)
-        n_pos += len(meta["positives"])
-        n_neg += len(meta["negatives"])
-    return {"scene": s, "positives": n_pos, "negatives": n_neg}
+    return s
 
 
 def _worker(args):
@@ -84,9 +81,9 @@ def relabel(root: Path, workers: int = 1, progress: bool = True, command: str = 
     t0 = time.perf_counter()
     bar = tqdm(total=cfg.scenes, initial=len(done), unit="scene", disable=not progress)
     try:
-        for _, r in map_jobs(_worker, [(cfg.to_dict(), s) for s in todo], workers,
+        for _, s in map_jobs(_worker, [(cfg.to_dict(), s) for s in todo], workers,
                              maxtasksperchild=50):
-            done.add(r["scene"])
+            done.add(s)
             state["done"] = sorted(done)
             write_json(ppath, state)
             bar.update(1)

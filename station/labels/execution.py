@@ -27,7 +27,11 @@ import numpy as np
 import trimesh
 
 from perception.camera import CameraIntrinsics
-from planning.backprojection import BackprojectionError, BackprojectionParams, backproject_grasp
+from planning.backprojection import (
+    BackprojectionError,
+    BackprojectionParams,
+    backproject_grasp,
+)
 from planning.gripper import GripperGeometry
 from station.labels.antipodal import AntipodalScene
 from station.labels.label_types import LabellerParams, LabelReason
@@ -48,7 +52,7 @@ class TopDownView:
         centre = (lo[:2] + hi[:2]) / 2
         half = (hi[:2] - lo[:2]) / 2 + margin_m
         f = height_m / pixel_m
-        w, h = (int(math.ceil(2 * half[0] / pixel_m)) | 1), (int(math.ceil(2 * half[1] / pixel_m)) | 1)
+        w, h = math.ceil(2 * half[0] / pixel_m) | 1, math.ceil(2 * half[1] / pixel_m) | 1
         self.intrinsics = CameraIntrinsics(w, h, f, f, (w - 1) / 2, (h - 1) / 2)
         # camera frame C: z_C down the world's -z, x_C = x_W, y_C = -y_W (a right-handed frame)
         X = np.eye(4)
