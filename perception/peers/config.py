@@ -114,9 +114,14 @@ def get_peer_config(arch: str, **overrides) -> MapConfig:
 
 
 def build_network(cfg: MapConfig):
-    """A freshly initialised network for ``cfg`` (Xavier-uniform convolutions, as both papers' code)."""
+    """A freshly initialised network for ``cfg`` (Xavier-uniform convolutions, as both papers' code),
+    its weights channels-last (perception/peers/base.py ``MapNet.forward`` says why)."""
+    import torch
+
     if cfg.name == "ggcnn":
         from perception.peers.ggcnn import GGCNN
-        return GGCNN(cfg.in_channels)
-    from perception.peers.grconvnet import GRConvNet
-    return GRConvNet(cfg.in_channels, cfg.channel_size, cfg.dropout)
+        net = GGCNN(cfg.in_channels)
+    else:
+        from perception.peers.grconvnet import GRConvNet
+        net = GRConvNet(cfg.in_channels, cfg.channel_size, cfg.dropout)
+    return net.to(memory_format=torch.channels_last)
