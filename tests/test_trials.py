@@ -127,3 +127,22 @@ def test_pick_weights_option_reaches_the_detector(tmp_path, monkeypatch):
     assert loaded == [str(mine)]
     trials = json.loads(out.read_text())["trials"]
     assert len(trials) == 1 and trials[0]["source"] == "detector"
+
+
+def test_only_a_source_that_reads_negatives_pays_for_their_planner_pose_check(stapler_env, monkeypatch):
+    import station.trials.driver as driver
+    from station.trials.label_validation import LabelGraspSource
+
+    assert not driver.trial_label_params(make_source("oracle")).judge_at_planner_pose
+    assert not driver.trial_label_params(LabelGraspSource(False)).judge_at_planner_pose
+    assert driver.trial_label_params(LabelGraspSource(True)).judge_at_planner_pose
+    seen = []
+    real = driver.label_scene
+
+    def spy(*args):
+        seen.append(args[-1])
+        return real(*args)
+
+    monkeypatch.setattr(driver, "label_scene", spy)
+    driver.run_trial(stapler_env, StaticGraspSource([]), 0, trial=1, seed=0, source_name="static")
+    assert seen and not seen[0].judge_at_planner_pose

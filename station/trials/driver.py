@@ -3,7 +3,10 @@
 Trial ``k`` of object ``o`` uses the placement seed ``trial_seed(seed, object_id, k)``, so results
 do not depend on the order or the process a trial runs in. The ground truth (the labeller's
 rectangles for the settled scene) is computed once per trial: the judge's "detected" rule uses it,
-and a source that needs ground truth (the oracle) gets the same labels.
+and a source that needs ground truth (the oracle) gets the same labels. Only a source that reads
+the negatives (``reads_negative_labels``: label validation) pays for the labeller's planner-pose
+check of them (station/labels/execution.py, 160 ms of a pick trial's 370 ms of labelling); the
+check draws no random numbers, so the positives are the same either way.
 """
 
 from __future__ import annotations
@@ -26,6 +29,11 @@ from station.trials.judge import (
     record_failure,
     trial_seed,
 )
+
+
+def trial_label_params(source: GraspSource) -> LabellerParams:
+    """The labeller's settings for a trial with ``source`` (the module docstring says why)."""
+    return LabellerParams(judge_at_planner_pose=bool(getattr(source, "reads_negative_labels", False)))
 
 
 def run_trial(executor: TrialExecutor, source: GraspSource, obj_index: int, trial: int,
@@ -55,7 +63,7 @@ def run_trial(executor: TrialExecutor, source: GraspSource, obj_index: int, tria
         scene = tuple((o.spec, poses[o.object_id]) for o in station.objects)
         t = time.perf_counter()
         labels = label_scene(scene, station.intrinsics, station.X_WC, WSG50, ts, TABLE_Z,
-                             label_params)
+                             label_params or trial_label_params(source))
         tm["label_ms"] = 1000 * (time.perf_counter() - t)
         truths = {ol.object_id: ol.positives for ol in labels.objects}
 

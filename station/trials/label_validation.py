@@ -28,6 +28,7 @@ class LabelGraspSource:
 
     def __init__(self, negative: bool = False):
         self.negative = bool(negative)
+        self.reads_negative_labels = self.negative   # the trial driver then judges them as executed
         self.name = "label_negative" if negative else "label_positive"
         self.last_reason = None
 
