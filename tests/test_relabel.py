@@ -94,6 +94,36 @@ def test_negatives_fail_at_the_planner_pose_and_positives_are_kept():
     assert passing > 0        # without the check some "negatives" are grasps the arm would make
 
 
+def test_a_finger_that_only_grazes_the_object_does_not_make_a_negative():
+    box = trimesh.creation.box((0.03, 0.05, 0.04))
+    params = LabellerParams()
+    scene = AntipodalScene([_at(box, 1)], WSG50, 0.0, params, np.random.default_rng(0))
+    X = np.eye(4)
+    X[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    X[:3, 3] = [0.0, 0.0, 0.03]
+    # the fingers' inner faces 1 mm inside the box's 30 mm: a collision, by a graze
+    assert scene.evaluate(0, X, 0.028)[0] == LabelReason.COLLISION
+    assert scene.evaluate(0, X, 0.028, graze_m=0.003)[0] != LabelReason.COLLISION
+    assert scene.evaluate(0, X, 0.020, graze_m=0.003)[0] == LabelReason.COLLISION   # 5 mm: not a graze
+    banana = spec.object_spec(40001, 0)          # a generated banana: its low grasps graze the tube
+    objs = [(banana, _at(banana.visual_mesh, 1)[1])]
+    own_pose = LabellerParams(judge_at_planner_pose=False)       # the graze rule alone
+    strict = label_objects_3d(objs, WSG50, np.random.default_rng(0), 0.0, own_pose)
+    lax = label_objects_3d(objs, WSG50, np.random.default_rng(0), 0.0,
+                           LabellerParams(judge_at_planner_pose=False, negative_graze_m=0.0))
+    scene = AntipodalScene(objs, WSG50, 0.0, params, np.random.default_rng(0))
+    dropped = 0
+    for k, (a, b) in enumerate(zip(strict.objects, lax.objects)):
+        assert [g.X_WG.tolist() for g in a.grasps] == [g.X_WG.tolist() for g in b.grasps]
+        kept = {json.dumps(g.to_dict()) for g in a.negative_grasps}
+        assert kept <= {json.dumps(g.to_dict()) for g in b.negative_grasps}
+        dropped += len(b.negative_grasps) - len(a.negative_grasps)
+        for g3 in a.negative_grasps:
+            if g3.reason != LabelReason.TOO_WIDE:
+                assert scene.evaluate(k, g3.X_WG, g3.pregrasp_opening_m, 0.003)[0] != LabelReason.OK
+    assert dropped > 0
+
+
 @pytest.fixture(scope="module")
 def made(tmp_path_factory):
     root = tmp_path_factory.mktemp("relabel") / "ds"

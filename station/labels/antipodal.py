@@ -81,11 +81,13 @@ class AntipodalScene:
         self.reach_m = math.hypot(g.palm_size_m[0] / 2, g.palm_size_m[1] / 2) + 0.02
 
     # -- the check of one grasp ----------------------------------------------------------------
-    def evaluate(self, k: int, X_WG: np.ndarray, pre_open: float) -> tuple[LabelReason, dict]:
+    def evaluate(self, k: int, X_WG: np.ndarray, pre_open: float,
+                 graze_m: float = 0.0) -> tuple[LabelReason, dict]:
         """Check grasp frame X_WG with fingers descending at ``pre_open`` on object ``k``.
 
         Returns (reason, info); info has xl, xr (contact x in G), the contact width, the alignment
-        cosines and the quality.
+        cosines and the quality. ``graze_m`` narrows the descending fingers and palm by that much
+        on each side (x and y in G) for the collision test: what only grazes them is not a collision.
         """
         g, p = self.gripper, self.params
         R, o = X_WG[:3, :3], X_WG[:3, 3]
@@ -111,11 +113,12 @@ class AntipodalScene:
         x, y, z = P[:, 0], P[:, 1], P[:, 2]
         # descent swept volumes: finger boxes and palm, extended backwards along -z_G
         h = pre_open / 2
-        in_y = np.abs(y) < hw + infl
+        e = infl - graze_m
+        in_y = np.abs(y) < hw + e
         above_tip = z < g.tip_depth_m + infl
-        fingers = in_y & above_tip & (((x > h - infl) & (x < h + g.finger_thickness_m + infl))
-                                      | ((x < -h + infl) & (x > -h - g.finger_thickness_m - infl)))
-        palm = (np.abs(x) < px / 2 + infl) & (np.abs(y) < py / 2 + infl) & (z < g.palm_face_z_m + infl)
+        fingers = in_y & above_tip & (((x > h - e) & (x < h + g.finger_thickness_m + e))
+                                      | ((x < -h + e) & (x > -h - g.finger_thickness_m - e)))
+        palm = (np.abs(x) < px / 2 + e) & (np.abs(y) < py / 2 + e) & (z < g.palm_face_z_m + infl)
         if np.any(fingers | palm):
             return LabelReason.COLLISION, info
         band = (np.abs(y) < hw) & (z > g.palm_face_z_m) & (z < g.tip_depth_m) & (np.abs(x) < h)

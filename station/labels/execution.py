@@ -112,9 +112,11 @@ class ExecutionCheck:
         self.backprojection = backprojection or BackprojectionParams()
         self.view = TopDownView(scene.meshes, scene.table_z)
 
-    def reason(self, k: int, X_WG: np.ndarray, drawn_opening_m: float) -> LabelReason | None:
+    def reason(self, k: int, X_WG: np.ndarray, drawn_opening_m: float,
+               graze_m: float = 0.0) -> LabelReason | None:
         """The check's reason at the planner's pose for the rectangle of (X_WG, drawn opening)
-        on object ``k``; None when the rectangle leaves the view or cannot be back-projected."""
+        on object ``k`` (``graze_m``: AntipodalScene.evaluate's); None when the rectangle leaves
+        the view or cannot be back-projected."""
         v = self.view
         g = project_grasp(X_WG, drawn_opening_m, v.intrinsics, v.X_WC, self.gripper, 1.0, None,
                           self.params.min_rect_px)
@@ -125,5 +127,5 @@ class ExecutionCheck:
                                      self.backprojection)
         except BackprojectionError:
             return None
-        reason, _info = self.scene.evaluate(k, pose.X_WG, pose.opening_m)
+        reason, _info = self.scene.evaluate(k, pose.X_WG, pose.opening_m, graze_m)
         return reason

@@ -51,6 +51,7 @@ class LabellerParams:
     patch_tolerance_m: float = 0.002     # points within this of the extreme form the contact patch
     min_rect_px: float = 3.0
     judge_at_planner_pose: bool = True   # a negative must also fail at the pose the planner makes of it
+    negative_graze_m: float = 0.003      # a negative must fail for fingers and palm this much narrower per side
 
 
 @dataclass

@@ -7,7 +7,8 @@ station/labels/antipodal.py accepts or rejects each proposal, then:
   :func:`suppress_near_duplicates` (position and closing angle);
 * negatives: plausible grasps whose 3-D check provably fails: a positive turned by a wrong angle,
   a positive shifted off the object, and the rejected proposals (too wide for the stroke,
-  colliding, not antipodal, ...), each with its ``LabelReason``.
+  colliding, not antipodal, ...), each with its ``LabelReason``; kept only if they also fail for
+  a gripper that merely grazes (``negative_graze_m``) and at the planner's pose of their rectangle.
 
 :func:`label_objects_3d` depends only on the scene; station/labels/projection.py draws the result
 for a camera, and :func:`label_objects` does both.
@@ -91,9 +92,7 @@ def label_objects_3d(objects, gripper: GripperGeometry = WSG50, rng: np.random.G
         kept = suppress_near_duplicates(good, params.nms_distance_m, params.nms_angle_deg,
                                         params.max_grasps_per_object)
         ol.grasps = [Grasp3D(X, w, pre, oid, q) for q, X, w, pre in kept]
-        negs = _negatives(scene, k, kept, failed, params, rng)
-        if check is not None:
-            negs = _failing_as_executed(check, k, negs, params)
+        negs = _provably_failing(scene, check, k, _negatives(scene, k, kept, failed, params, rng), params)
         ol.negative_grasps = [Grasp3D(X, w, pre, oid, 0.0, reason) for _, X, w, pre, reason in negs]
         out.append(ol)
     return SceneLabels(out)
@@ -142,18 +141,29 @@ def _check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, pa
     return good, failed
 
 
-def _failing_as_executed(check: ExecutionCheck, k: int, negs: list[tuple],
-                         params: LabellerParams) -> list[tuple]:
-    """The negatives that also fail at the pose the planner makes of their rectangle
-    (station/labels/execution.py); one the planner cannot place keeps its label.
+def _provably_failing(scene: AntipodalScene, check: ExecutionCheck | None, k: int, negs: list[tuple],
+                      params: LabellerParams) -> list[tuple]:
+    """The negatives that fail beyond doubt: also for fingers and palm ``negative_graze_m``
+    narrower on each side (what the descent only grazes, the arm nudges aside and may still
+    lift), and, with a ``check``, also at the pose the planner makes of their rectangle
+    (station/labels/execution.py; one the planner cannot place keeps its label). ``too_wide``
+    proposals were never checked at their pose, and stay.
 
     Positives are not re-judged: at the planner's pose the check rejects most bowl positives
     (a sloped wall: `not_antipodal`; the finger column grazing the rim: `collision`), yet 13 of 13
     bowl positives lifted with the arm. The check (mu 0.5, any point in the finger column) is
     stricter than physics (pads at mu 1.0 that nudge what they graze), which is safe for a
     negative's failure and wrong for a positive's."""
-    d = 2 * params.draw_margin_m
-    return [c for c in negs if check.reason(k, c[1], max(c[2], params.min_width_m) + d) != LabelReason.OK]
+    graze, d = params.negative_graze_m, 2 * params.draw_margin_m
+    out = []
+    for c in negs:
+        _q, X, w, pre, reason = c
+        if graze > 0 and reason != LabelReason.TOO_WIDE and scene.evaluate(k, X, pre, graze)[0] == LabelReason.OK:
+            continue
+        if check is not None and check.reason(k, X, max(w, params.min_width_m) + d, graze) == LabelReason.OK:
+            continue
+        out.append(c)
+    return out
 
 
 def _negatives(scene: AntipodalScene, k: int, kept: list[tuple], failed: list[tuple],
