@@ -105,7 +105,8 @@ class AntipodalScene:
             # top-down (z_G = -z_W): the swept columns are vertical, only points inside the
             # gripper's xy footprint can matter
             r = math.hypot(max(px / 2, pre_open / 2 + g.finger_thickness_m), max(py / 2, hw)) + 2 * infl
-            near = self._near_xy(k, o[:2], r)
+            # ... and only points above the finger tips (z_G < tip): those lower touch nothing
+            near = self._near_xy(k, o, r, o[2] - g.tip_depth_m - infl - 1e-6)
         else:
             near = np.arange(len(pts))
         P = (pts[near] - o) @ R
@@ -164,17 +165,18 @@ class AntipodalScene:
             reach = r + self.reach_m + self.gripper.max_opening_m / 2 + 0.01
             m = ((self.points[:, :2] - c) ** 2).sum(axis=1) < reach ** 2
             self._local[k] = (self.points[m], self.normals[m], self.owner[m])
-            self._local_xy[k] = (self.points[m, 0].copy(), self.points[m, 1].copy())
+            self._local_xy[k] = tuple(self.points[m, i].copy() for i in range(3))
         return self._local[k]
 
-    def _near_xy(self, k: int, c: np.ndarray, r: float) -> np.ndarray:
-        """Ascending indices of ``local(k)``'s points closer than ``r`` to ``c`` in xy.
+    def _near_xy(self, k: int, o: np.ndarray, r: float, z_min: float) -> np.ndarray:
+        """Ascending indices of ``local(k)``'s points closer than ``r`` to ``o`` in xy and not
+        below ``z_min``.
 
-        On contiguous copies of x and y: the scan over a strided (N, 3) slice was 56 % of the
+        On contiguous copies of x, y and z: the scan over a strided (N, 3) slice was 56 % of the
         labeller's time (up to 9,000 points per object); this one is 7x faster, same indices."""
-        x, y = self._local_xy[k]
-        dx, dy = x - c[0], y - c[1]
-        return np.flatnonzero(dx * dx + dy * dy < r * r)
+        x, y, z = self._local_xy[k]
+        dx, dy = x - o[0], y - o[1]
+        return np.flatnonzero((dx * dx + dy * dy < r * r) & (z >= z_min))
 
     def _object_points(self, k: int) -> np.ndarray:
         """Object k's own surface samples (cached)."""
