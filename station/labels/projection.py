@@ -23,20 +23,28 @@ def project_grasp(X_WG: np.ndarray, opening_m: float, intrinsics: CameraIntrinsi
                   X_WC: np.ndarray, gripper: GripperGeometry = WSG50, score: float = 1.0,
                   object_id: int | None = None, min_px: float = 3.0) -> Grasp | None:
     """Image rectangle of a 3-D grasp drawn ``opening_m`` wide; None if not fully in the image."""
-    X_CW = invert_pose(np.asarray(X_WC, dtype=float))
+    return _project(X_WG, opening_m, intrinsics, invert_pose(np.asarray(X_WC, dtype=float)), gripper,
+                    score, object_id, min_px)
+
+
+def _project(X_WG: np.ndarray, opening_m: float, intrinsics: CameraIntrinsics, X_CW: np.ndarray,
+             gripper: GripperGeometry, score: float, object_id: int | None, min_px: float) -> Grasp | None:
+    """:func:`project_grasp` with the camera's inverse pose given (a view draws hundreds)."""
     o, x, y = X_WG[:3, 3], X_WG[:3, 0], X_WG[:3, 1]
     hw = gripper.finger_width_m / 2
     pts_W = np.array([o, o - x * opening_m / 2, o + x * opening_m / 2, o - y * hw, o + y * hw])
     p_C = transform_points(X_CW, pts_W)
-    if np.any(p_C[:, 2] <= 1e-3):
+    z = p_C[:, 2]
+    if z.min() <= 1e-3:
         return None
-    uv = intrinsics.project(p_C)
-    e = uv[2] - uv[1]
-    opening_px = float(np.hypot(*e))
-    jaw_px = float(np.hypot(*(uv[4] - uv[3])))
+    u = intrinsics.fx * p_C[:, 0] / z + intrinsics.cx     # CameraIntrinsics.project, in place
+    v = intrinsics.fy * p_C[:, 1] / z + intrinsics.cy
+    ex, ey = float(u[2] - u[1]), float(v[2] - v[1])
+    opening_px = float(np.hypot(ex, ey))
+    jaw_px = float(np.hypot(u[4] - u[3], v[4] - v[3]))
     if opening_px < min_px or jaw_px < min_px:
         return None
-    g = Grasp(tuple(uv[0]), math.degrees(math.atan2(e[1], e[0])), opening_px, jaw_px,
+    g = Grasp((u[0], v[0]), math.degrees(math.atan2(ey, ex)), opening_px, jaw_px,
               float(score), object_id)
     c = g.corners()
     if (c[:, 0].min() < 0 or c[:, 1].min() < 0 or c[:, 0].max() > intrinsics.width - 1
@@ -50,13 +58,13 @@ def project_labels(labels: SceneLabels, intrinsics: CameraIntrinsics, X_WC: np.n
     """Image rectangles of 3-D labels for one camera; grasps not fully in the image are dropped,
     as are negatives that the paper's metric would count as matching a positive."""
     params = params or LabellerParams()
-    X_WC = np.asarray(X_WC, dtype=float)
+    X_CW = invert_pose(np.asarray(X_WC, dtype=float))
     out = []
     for ol in labels.objects:
         n = ObjectLabels(ol.object_id, ol.name, proposals=ol.proposals, rejections=dict(ol.rejections))
         for g3 in ol.grasps:
-            g2 = project_grasp(g3.X_WG, g3.opening_m + 2 * params.draw_margin_m, intrinsics, X_WC,
-                               gripper, 1.0, ol.object_id, params.min_rect_px)
+            g2 = _project(g3.X_WG, g3.opening_m + 2 * params.draw_margin_m, intrinsics, X_CW,
+                          gripper, 1.0, ol.object_id, params.min_rect_px)
             if g2 is not None:
                 n.grasps.append(g3)
                 n.positives.append(g2)
@@ -73,8 +81,7 @@ def project_labels(labels: SceneLabels, intrinsics: CameraIntrinsics, X_WC: np.n
             if len(n.negatives) >= params.max_negatives_per_object:
                 break
             draw = max(g3.opening_m, params.min_width_m) + 2 * params.draw_margin_m
-            g2 = project_grasp(g3.X_WG, draw, intrinsics, X_WC, gripper, 0.0, ol.object_id,
-                               params.min_rect_px)
+            g2 = _project(g3.X_WG, draw, intrinsics, X_CW, gripper, 0.0, ol.object_id, params.min_rect_px)
             if g2 is None:
                 continue
             r2 = 0.5 * math.hypot(g2.opening_px, g2.jaw_px)
