@@ -146,3 +146,18 @@ def test_only_a_source_that_reads_negatives_pays_for_their_planner_pose_check(st
     monkeypatch.setattr(driver, "label_scene", spy)
     driver.run_trial(stapler_env, StaticGraspSource([]), 0, trial=1, seed=0, source_name="static")
     assert seen and not seen[0].judge_at_planner_pose
+
+
+def test_the_oracle_labels_for_its_positives_only(monkeypatch):
+    import numpy as np
+
+    import station.labels.oracle as oracle
+    from perception.camera import CameraIntrinsics
+    from planning.grasp_source import Observation
+
+    seen = []
+    monkeypatch.setattr(oracle, "label_scene", lambda *args: seen.append(args[-1]) or oracle.SceneLabels([]))
+    obs = Observation(np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), np.float32), CameraIntrinsics(), np.eye(4),
+                      ground_truth=oracle.GroundTruth(()))
+    assert oracle.OracleGraspSource().grasps(obs) == []
+    assert seen and not seen[0].judge_at_planner_pose

@@ -53,6 +53,13 @@ class LabellerParams:
     judge_at_planner_pose: bool = True   # a negative must also fail at the pose the planner makes of it
     negative_graze_m: float = 0.003      # a negative must fail for fingers and palm this much narrower per side
 
+    @classmethod
+    def for_positives(cls) -> "LabellerParams":
+        """For a caller that reads only the positives (pick trials, the oracle): the planner-pose
+        check of the negatives is skipped (160 ms of a trial's 370 ms of labelling). The check
+        draws no random numbers, so the positives are the same."""
+        return cls(judge_at_planner_pose=False)
+
 
 @dataclass
 class Grasp3D:

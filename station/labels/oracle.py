@@ -71,7 +71,7 @@ class OracleGraspSource:
             return gt.labels
         seed = self.seed if gt.seed is None else gt.seed
         return label_scene(gt.scene, observation.intrinsics, observation.X_WC, self.gripper, seed,
-                           observation.table_z, self.labeller_params)
+                           observation.table_z, self.labeller_params or LabellerParams.for_positives())
 
     def grasps(self, observation: Observation) -> list[Grasp]:
         return ranked_positives(self.labels(observation))

@@ -5,8 +5,7 @@ do not depend on the order or the process a trial runs in. The ground truth (the
 rectangles for the settled scene) is computed once per trial: the judge's "detected" rule uses it,
 and a source that needs ground truth (the oracle) gets the same labels. Only a source that reads
 the negatives (``reads_negative_labels``: label validation) pays for the labeller's planner-pose
-check of them (station/labels/execution.py, 160 ms of a pick trial's 370 ms of labelling); the
-check draws no random numbers, so the positives are the same either way.
+check of them (``LabellerParams.for_positives`` says why that is safe).
 """
 
 from __future__ import annotations
@@ -33,7 +32,7 @@ from station.trials.judge import (
 
 def trial_label_params(source: GraspSource) -> LabellerParams:
     """The labeller's settings for a trial with ``source`` (the module docstring says why)."""
-    return LabellerParams(judge_at_planner_pose=bool(getattr(source, "reads_negative_labels", False)))
+    return LabellerParams() if getattr(source, "reads_negative_labels", False) else LabellerParams.for_positives()
 
 
 def run_trial(executor: TrialExecutor, source: GraspSource, obj_index: int, trial: int,
