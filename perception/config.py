@@ -86,6 +86,10 @@ class DetectorConfig:
     # together (angle = the best angle class, score = 1 - p(null)). A decoding choice only: the
     # same weights serve both (Detector.from_pretrained(..., overrides={"null_rule": "total"})).
     null_rule: str = "best"
+    # when the null rule rejects every proposal of an image, keep the N least-null ones instead
+    # (ranked by 1 - p(null), angle = the best angle class): a graspable object the network is
+    # unsure of gets a try rather than "no grasp". 0 = the paper's behaviour. A decoding choice.
+    null_fallback: int = 0
     detections_per_img: int = 100
 
     def __post_init__(self) -> None:
@@ -97,6 +101,8 @@ class DetectorConfig:
             raise ValueError(f"depth_norm must be one of {DEPTH_NORMS}, got {self.depth_norm!r}")
         if self.null_rule not in ("best", "total"):
             raise ValueError(f"null_rule must be 'best' or 'total', got {self.null_rule!r}")
+        if self.null_fallback < 0:
+            raise ValueError(f"null_fallback must be >= 0, got {self.null_fallback}")
         if len(self.anchor_sizes) != 3 or len(self.aspect_ratios) != 3:
             raise ValueError("the grasp proposal network uses 3 scales x 3 aspect ratios")
         if self.num_angle_classes < 2:

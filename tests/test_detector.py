@@ -287,6 +287,27 @@ def test_null_rule_total_keeps_spread_angle_mass(small_det):
     assert labels[0].tolist() == [5] and 0.7 < float(scores[0][0]) < 0.75
 
 
+def test_null_fallback_keeps_the_least_null_when_all_are_rejected(small_det):
+    import copy
+    heads = copy.deepcopy(small_det.model.roi_heads)
+    heads.null_rule = "total"
+    props = [torch.tensor([[10.0, 10.0, 50.0, 30.0], [100.0, 100.0, 140.0, 120.0], [60.0, 60.0, 90.0, 80.0]])]
+    logits = torch.full((3, 20), -10.0)
+    logits[:, 0] = 5.0                                  # every proposal: null
+    logits[0, 4], logits[1, 7], logits[2, 2] = 4.0, 3.0, 1.0
+    _, _, labels = heads.postprocess_detections(logits, torch.zeros(3, 80), props, [(160, 160)])
+    assert labels[0].numel() == 0                       # the paper: no grasp
+    heads.null_fallback = 2
+    _, scores, labels = heads.postprocess_detections(logits, torch.zeros(3, 80), props, [(160, 160)])
+    assert labels[0].tolist() == [4, 7]                 # the two least null, best first
+    assert float(scores[0][0]) > float(scores[0][1]) and float(scores[0][0]) < 0.5
+    logits[2, 2] = 9.0                                  # one passes the rule: no fallback at all
+    _, _, labels = heads.postprocess_detections(logits, torch.zeros(3, 80), props, [(160, 160)])
+    assert labels[0].tolist() == [2]
+    with pytest.raises(ValueError, match="null_fallback"):
+        small_det.cfg.replace(null_fallback=-1)
+
+
 def test_shipped_weights_load_and_detect(toy):
     from perception.detector import DEFAULT_WEIGHTS
     if not DEFAULT_WEIGHTS.is_file():

@@ -38,12 +38,16 @@ from perception.model.backbone import build_backbone
 
 
 class GraspRoIHeads(RoIHeads):
-    """RoIHeads whose decoding rejects a proposal when its best class is the null class."""
+    """RoIHeads whose decoding rejects a proposal by the null class (``null_rule``), with an
+    optional fallback to the ``null_fallback`` least-null proposals of an image where the rule
+    rejects them all (perception/config.py)."""
 
-    def __init__(self, *args, num_angle_classes: int = 19, null_rule: str = "best", **kwargs):
+    def __init__(self, *args, num_angle_classes: int = 19, null_rule: str = "best",
+                 null_fallback: int = 0, **kwargs):
         super().__init__(*args, **kwargs)
         self.num_angle_classes = num_angle_classes
         self.null_rule = null_rule
+        self.null_fallback = null_fallback
 
     def postprocess_detections(self, class_logits, box_regression, proposals, image_shapes):
         boxes_per_image = [p.shape[0] for p in proposals]
@@ -52,6 +56,7 @@ class GraspRoIHeads(RoIHeads):
         all_boxes, all_scores, all_labels = [], [], []
         for boxes, scores, shape in zip(pred_boxes.split(boxes_per_image, 0),
                                         pred_scores.split(boxes_per_image, 0), image_shapes):
+            limit = self.detections_per_img
             if self.null_rule == "total":
                 _, best = scores[:, 1:].max(dim=1)
                 best = best + 1
@@ -60,6 +65,12 @@ class GraspRoIHeads(RoIHeads):
             else:
                 best_score, best = scores.max(dim=1)
                 keep = (best != 0) & (best_score > self.score_thresh)
+            if self.null_fallback and not bool(keep.any()):
+                _, best = scores[:, 1:].max(dim=1)
+                best = best + 1
+                best_score = 1.0 - scores[:, 0]
+                keep = best_score > self.score_thresh
+                limit = min(limit, self.null_fallback)
             idx = torch.where(keep)[0]
             labels = best[idx]
             sc = best_score[idx]
@@ -68,7 +79,7 @@ class GraspRoIHeads(RoIHeads):
             k = box_ops.remove_small_boxes(bx, min_size=1.0)
             bx, sc, labels = bx[k], sc[k], labels[k]
             group = torch.where(labels == self.num_angle_classes, torch.ones_like(labels), labels)
-            k = box_ops.batched_nms(bx, sc, group, self.nms_thresh)[: self.detections_per_img]
+            k = box_ops.batched_nms(bx, sc, group, self.nms_thresh)[:limit]
             all_boxes.append(bx[k])
             all_scores.append(sc[k])
             all_labels.append(labels[k])
@@ -142,7 +153,7 @@ class GraspRCNN(nn.Module):
             positive_fraction=cfg.box_positive_fraction, bbox_reg_weights=None,
             score_thresh=cfg.box_score_thresh, nms_thresh=cfg.box_nms_thresh,
             detections_per_img=cfg.detections_per_img, num_angle_classes=cfg.num_angle_classes,
-            null_rule=cfg.null_rule)
+            null_rule=cfg.null_rule, null_fallback=cfg.null_fallback)
 
     def forward(self, images: torch.Tensor, targets: list[dict] | None = None):
         """images: uint8/float (B, C, H, W) 0..255. Training: dict of losses; eval: list of dicts
