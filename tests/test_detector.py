@@ -314,6 +314,7 @@ def test_shipped_weights_load_and_detect(toy):
         pytest.skip("models/detector/default.pt not present")
     det = Detector.from_pretrained()
     assert det.cfg.name == "default" and det.cfg.null_rule == "total"   # chosen by the pick trials (model card)
+    assert det.cfg.null_fallback == 3                                   # likewise (the household bowl)
     assert DEFAULT_WEIGHTS.stat().st_size < 30e6
     s = open_dataset(toy, "ours", None, "all")[0]
     grasps = det.detect(s.rgb, s.depth_m)
