@@ -105,8 +105,11 @@ class AntipodalScene:
             # top-down (z_G = -z_W): the swept columns are vertical, only points inside the
             # gripper's xy footprint can matter
             r = math.hypot(max(px / 2, pre_open / 2 + g.finger_thickness_m), max(py / 2, hw)) + 2 * infl
-            # ... and only points above the finger tips (z_G < tip): those lower touch nothing
-            near = self._near_xy(k, o, r, o[2] - g.tip_depth_m - infl - 1e-6)
+            # ... and only points that can lie above the finger tips (z_G < tip, allowing for the
+            # approach's tilt of up to 2.6 degrees within the radius r): those lower touch nothing
+            c = -float(R[2, 2])
+            reach_z = (g.tip_depth_m + infl + math.sqrt(max(0.0, 1.0 - c * c)) * r) / c
+            near = self._near_xy(k, o, r, o[2] - reach_z - 1e-6)
         else:
             near = np.arange(len(pts))
         P = (pts[near] - o) @ R
@@ -173,7 +176,8 @@ class AntipodalScene:
         below ``z_min``.
 
         On contiguous copies of x, y and z: the scan over a strided (N, 3) slice was 56 % of the
-        labeller's time (up to 9,000 points per object); this one is 7x faster, same indices."""
+        labeller's time (up to 9,000 points per object); this one is 7x faster. The points it
+        leaves out cannot touch the gripper, so every check gives the same answer."""
         x, y, z = self._local_xy[k]
         dx, dy = x - o[0], y - o[1]
         return np.flatnonzero((dx * dx + dy * dy < r * r) & (z >= z_min))
