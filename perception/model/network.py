@@ -58,17 +58,13 @@ class GraspRoIHeads(RoIHeads):
                                         pred_scores.split(boxes_per_image, 0), image_shapes):
             limit = self.detections_per_img
             if self.null_rule == "total":
-                _, best = scores[:, 1:].max(dim=1)
-                best = best + 1
-                best_score = 1.0 - scores[:, 0]
+                best, best_score = _least_null(scores)
                 keep = (scores[:, 0] < 0.5) & (best_score > self.score_thresh)
             else:
                 best_score, best = scores.max(dim=1)
                 keep = (best != 0) & (best_score > self.score_thresh)
             if self.null_fallback and not bool(keep.any()):
-                _, best = scores[:, 1:].max(dim=1)
-                best = best + 1
-                best_score = 1.0 - scores[:, 0]
+                best, best_score = _least_null(scores)
                 keep = best_score > self.score_thresh
                 limit = min(limit, self.null_fallback)
             idx = torch.where(keep)[0]
@@ -84,6 +80,12 @@ class GraspRoIHeads(RoIHeads):
             all_scores.append(sc[k])
             all_labels.append(labels[k])
         return all_boxes, all_scores, all_labels
+
+
+def _least_null(scores: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per proposal: the best angle class (1..R) and the score 1 - p(null)."""
+    _, best = scores[:, 1:].max(dim=1)
+    return best + 1, 1.0 - scores[:, 0]
 
 
 class MLPBoxHead(nn.Module):
