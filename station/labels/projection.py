@@ -37,8 +37,7 @@ def _project(X_WG: np.ndarray, opening_m: float, intrinsics: CameraIntrinsics, X
     z = p_C[:, 2]
     if z.min() <= 1e-3:
         return None
-    u = intrinsics.fx * p_C[:, 0] / z + intrinsics.cx     # CameraIntrinsics.project, in place
-    v = intrinsics.fy * p_C[:, 1] / z + intrinsics.cy
+    u, v = intrinsics.project(p_C).T
     ex, ey = float(u[2] - u[1]), float(v[2] - v[1])
     opening_px = float(np.hypot(ex, ey))
     jaw_px = float(np.hypot(u[4] - u[3], v[4] - v[3]))
