@@ -75,7 +75,7 @@ class AntipodalScene:
         self.owner = np.concatenate(own) if own else np.zeros(0, dtype=int)
         self.cos_mu = math.cos(math.atan(params.mu))
         self._local: dict = {}
-        self._local_xy: dict = {}
+        self._local_xyz: dict = {}
         self._own_pts: dict = {}
         g = gripper
         self.reach_m = math.hypot(g.palm_size_m[0] / 2, g.palm_size_m[1] / 2) + 0.02
@@ -109,7 +109,7 @@ class AntipodalScene:
             # approach's tilt of up to 2.6 degrees within the radius r): those lower touch nothing
             c = -float(R[2, 2])
             reach_z = (g.tip_depth_m + infl + math.sqrt(max(0.0, 1.0 - c * c)) * r) / c
-            near = self._near_xy(k, o, r, o[2] - reach_z - 1e-6)
+            near = self._near(k, o, r, o[2] - reach_z - 1e-6)
         else:
             near = np.arange(len(pts))
         P = (pts[near] - o) @ R
@@ -168,17 +168,17 @@ class AntipodalScene:
             reach = r + self.reach_m + self.gripper.max_opening_m / 2 + 0.01
             m = ((self.points[:, :2] - c) ** 2).sum(axis=1) < reach ** 2
             self._local[k] = (self.points[m], self.normals[m], self.owner[m])
-            self._local_xy[k] = tuple(self.points[m, i].copy() for i in range(3))
+            self._local_xyz[k] = tuple(self.points[m, i].copy() for i in range(3))
         return self._local[k]
 
-    def _near_xy(self, k: int, o: np.ndarray, r: float, z_min: float) -> np.ndarray:
+    def _near(self, k: int, o: np.ndarray, r: float, z_min: float) -> np.ndarray:
         """Ascending indices of ``local(k)``'s points closer than ``r`` to ``o`` in xy and not
         below ``z_min``.
 
         On contiguous copies of x, y and z: the scan over a strided (N, 3) slice was 56 % of the
         labeller's time (up to 9,000 points per object); this one is 7x faster. The points it
         leaves out cannot touch the gripper, so every check gives the same answer."""
-        x, y, z = self._local_xy[k]
+        x, y, z = self._local_xyz[k]
         dx, dy = x - o[0], y - o[1]
         return np.flatnonzero((dx * dx + dy * dy < r * r) & (z >= z_min))
 

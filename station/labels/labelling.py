@@ -141,13 +141,18 @@ def _check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, pa
     return good, failed
 
 
+_GRAZE_CAN_CHANGE = (LabelReason.COLLISION, LabelReason.WRONG_ANGLE)
+
+
 def _provably_failing(scene: AntipodalScene, check: ExecutionCheck | None, k: int, negs: list[tuple],
                       params: LabellerParams) -> list[tuple]:
     """The negatives that fail beyond doubt: also for fingers and palm ``negative_graze_m``
     narrower on each side (what the descent only grazes, the arm nudges aside and may still
     lift), and, with a ``check``, also at the pose the planner makes of their rectangle
-    (station/labels/execution.py; one the planner cannot place keeps its label). ``too_wide``
-    proposals were never checked at their pose, and stay.
+    (station/labels/execution.py; one the planner cannot place keeps its label). At the
+    labeller's own pose only a collision can turn into a pass when the gripper is narrowed (every
+    later test is the same), so only `collision` and `wrong_angle` negatives (a turned positive:
+    its failure was not recorded) are checked again there.
 
     Positives are not re-judged: at the planner's pose the check rejects most bowl positives
     (a sloped wall: `not_antipodal`; the finger column grazing the rim: `collision`), yet 13 of 13
@@ -158,7 +163,8 @@ def _provably_failing(scene: AntipodalScene, check: ExecutionCheck | None, k: in
     out = []
     for c in negs:
         _q, X, w, pre, reason = c
-        if graze > 0 and reason != LabelReason.TOO_WIDE and scene.evaluate(k, X, pre, graze)[0] == LabelReason.OK:
+        if (graze > 0 and reason in _GRAZE_CAN_CHANGE
+                and scene.evaluate(k, X, pre, graze)[0] == LabelReason.OK):
             continue
         if check is not None and check.reason(k, X, max(w, params.min_width_m) + d, graze) == LabelReason.OK:
             continue
