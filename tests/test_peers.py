@@ -239,8 +239,13 @@ def test_shipped_names_resolve_beside_our_weights():
                 load_map_detector(name)
 
 
+@pytest.fixture(scope="module")
+def toy12(tmp_path_factory):
+    return write_toy_dataset(tmp_path_factory.mktemp("toy12") / "d", n_images=12, seed=3)
+
+
 @pytest.mark.parametrize("name", ["ggcnn", "grconvnet"])
-def test_shipped_peers_rank_a_labelled_grasp_first(name, tmp_path_factory):
+def test_shipped_peers_rank_a_labelled_grasp_first(name, toy12):
     """The shipped weights work outside their training data: on 12 toy scenes (another renderer)
     their top-1 matches a label on most images (measured: GG-CNN 12, GR-ConvNet 11 of 12; random
     weights: none)."""
@@ -248,7 +253,6 @@ def test_shipped_peers_rank_a_labelled_grasp_first(name, tmp_path_factory):
 
     if not resolve_peer_weights(name).is_file():
         pytest.skip(f"models/detector/{name}.pt not present")
-    toy12 = write_toy_dataset(tmp_path_factory.mktemp("toy12") / "d", n_images=12, seed=3)
     res = evaluate(load_map_detector(name, num_threads=1), open_dataset(toy12, "ours", None, "all"), progress=False)
     assert res["top1_j0.25"] >= 0.75
 
