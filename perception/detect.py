@@ -26,11 +26,12 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from perception.grasp import Grasp
+from perception.grasp import Grasp, is_correct
 from perception.reporting import atomic_path
 
 OPENING_BGR = (255, 80, 0)     # blue
 JAW_BGR = (0, 0, 255)          # red
+TRUTH_BGR = (0, 200, 0)        # green: ground truth
 
 
 class ImageReadError(ValueError):
@@ -114,6 +115,35 @@ def draw_grasps(rgb: np.ndarray, grasps: list[Grasp], top_k: int = 5) -> np.ndar
     cv2.putText(img, "opening edges", (8, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, OPENING_BGR, 1, cv2.LINE_AA)
     cv2.putText(img, "jaw edges", (8, 32), cv2.FONT_HERSHEY_SIMPLEX, 0.45, JAW_BGR, 1, cv2.LINE_AA)
     return img
+
+
+def draw_truths(bgr: np.ndarray, truths: Sequence[Grasp]) -> np.ndarray:
+    """``bgr`` with the ground-truth rectangles drawn thin in green (in place, returned)."""
+    for g in truths:
+        cv2.polylines(bgr, [np.round(g.corners()).astype(np.int32)], True, TRUTH_BGR, 1, cv2.LINE_AA)
+    return bgr
+
+
+def example_grid(examples: Sequence[tuple[np.ndarray, list[Grasp], list[Grasp]]], title: str,
+                 top_k: int = 3, cols: int = 4) -> np.ndarray:
+    """One BGR picture of (rgb, ranked detections, ground truths) examples: ground truth thin green
+    under the top_k detections (top-1 thickest), whether the top-1 is correct (the paper's metric at
+    J > 0.25) below, tiles of the first image's size, ``title`` above."""
+    h, w = examples[0][0].shape[:2]
+    tiles = []
+    for rgb, preds, truths in examples:
+        base = draw_truths(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), truths)
+        tile = draw_grasps(cv2.cvtColor(base, cv2.COLOR_BGR2RGB), preds, top_k)
+        hit = bool(preds) and any(is_correct(preds[0], t) for t in truths)
+        caption = "top-1 correct" if hit else ("top-1 wrong" if preds else "no grasp")
+        cv2.putText(tile, caption, (8, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                    TRUTH_BGR if hit else JAW_BGR, 1, cv2.LINE_AA)
+        tiles.append(cv2.resize(tile, (w, h)))
+    tiles += [np.full_like(tiles[0], 255)] * (-len(tiles) % cols)
+    grid = np.vstack([np.hstack(tiles[r:r + cols]) for r in range(0, len(tiles), cols)])
+    band = np.full((28, grid.shape[1], 3), 255, np.uint8)
+    cv2.putText(band, title, (8, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.vstack([band, grid])
 
 
 # ---- benchmark ----------------------------------------------------------------------------------

@@ -195,6 +195,22 @@ def evaluate(detector, dataset: Sequence, max_images: int | None = None, progres
     return res
 
 
+def draw_examples(detector, dataset: Sequence, path: Path, title: str, count: int = 8,
+                  max_images: int | None = None) -> None:
+    """``path``: the ranked detections of ``count`` images spread evenly over the evaluated ones
+    (the same images for any detector on the same split), with their ground truth
+    (perception/detect.py ``example_grid``), written atomically."""
+    from perception.detect import example_grid, write_image
+
+    n = len(dataset) if max_images is None else min(len(dataset), max_images)
+    if n == 0 or count < 1:
+        return
+    picks = sorted({int(k) for k in np.linspace(0, n - 1, min(count, n)).round()})
+    samples = [dataset[k] for k in picks]
+    preds = detector.detect([s.rgb for s in samples], [s.depth_m for s in samples], nan_as_missing=True)
+    write_image(path, example_grid([(s.rgb, p, s.grasps) for s, p in zip(samples, preds)], title))
+
+
 def object_class(name: str) -> str:
     """An object's class from its name: ``category/mug/0140`` -> ``category/mug``,
     ``random/000139`` -> ``random``; other names are their own class."""

@@ -186,6 +186,37 @@ def test_eval_broken_checkpoint_keeps_eval_json(capsys, toy, truncated, tampered
     assert sorted(p.name for p in (tmp_path / "ev").iterdir()) == ["eval.json"]
 
 
+def test_eval_out_draws_spread_images_with_truths(weights, toy, tmp_path, capsys):
+    # examples.png: 3 of the 4 toy images (first, middle, last) in one row of 4 tiles under a
+    # title band; ground truth in green; the caption says whether the top-1 is correct
+    import dataclasses
+
+    import cv2
+    import numpy as np
+    from perception.datasets import open_dataset
+    from perception.detect import JAW_BGR, TRUTH_BGR, example_grid
+
+    assert evaluate.main(["--weights", str(weights), "--data", str(toy), "--split", "image", "--part", "all",
+                          "--out", str(tmp_path / "ev"), "--examples", "3"]) == 0
+    assert "examples.png" in capsys.readouterr().out
+    img = cv2.imread(str(tmp_path / "ev" / "examples.png"))
+    s = open_dataset(toy, "ours", "image", "all")[0]
+    h, w = s.rgb.shape[:2]
+    assert img.shape == (28 + h, 4 * w, 3)
+    assert (img[28:, 3 * w:] == 255).all()                        # the padding tile is blank
+
+    count = lambda im, bgr: int((np.abs(im.astype(int) - bgr).sum(axis=2) < 30).sum())
+    assert (count(example_grid([(s.rgb, [], s.grasps)], "t", cols=1), TRUTH_BGR)
+            > count(example_grid([(s.rgb, [], [])], "t", cols=1), TRUTH_BGR) + 100)   # truths drawn
+    g = s.grasps[0]
+    turned = dataclasses.replace(g, angle_deg=(g.angle_deg + 90) % 180)            # 90 deg off: wrong
+    caption = (slice(28 + h - 25, 28 + h), slice(0, 130))
+    hit = example_grid([(s.rgb, [g], s.grasps)], "t", cols=1)[caption]
+    miss = example_grid([(s.rgb, [turned], s.grasps)], "t", cols=1)[caption]
+    assert count(hit, TRUTH_BGR) > count(miss, TRUTH_BGR) + 20          # "top-1 correct" in green
+    assert count(miss, JAW_BGR) > count(hit, JAW_BGR) + 20              # "top-1 wrong" in red
+
+
 def test_eval_missing_weights(capsys, toy, tmp_path):
     rc = evaluate.main(["--weights", str(tmp_path / "none.pt"), "--data", str(toy)])
     one_line_error(capsys, rc, "none.pt", "weights file not found")

@@ -4,8 +4,10 @@
 
 Top-1 accuracy at Jaccard 0.25 .. 0.40, miss rate vs false positives per image, per object
 (perception/evaluate.py). ``--weights`` may also be a GG-CNN / GR-ConvNet checkpoint (``grasp-station
-train --model ggcnn|grconvnet``, docs/peers.md): the kind is read from the file. With ``--out``: ``eval.json`` and ``miss_rate_vs_fppi.png`` there, each
-written atomically once the evaluation is done. Bad input (a missing data directory, a missing,
+train --model ggcnn|grconvnet``, docs/peers.md): the kind is read from the file. With ``--out``:
+``eval.json``, ``miss_rate_vs_fppi.png`` and ``examples.png`` (``--examples`` test images spread
+over the split with their top-3 detections and ground truth: the same images for every detector)
+there, each written atomically once the evaluation is done. Bad input (a missing data directory, a missing,
 truncated or tampered checkpoint, a file where OUT should be) is one line and exit status 2,
 before anything is written.
 """
@@ -21,6 +23,7 @@ from station.commands.common import (
     add_weights,
     dataset_args,
     existing_file,
+    non_negative_int,
     output_dir,
     positive_int,
     run,
@@ -39,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--part", default="test", choices=("test", "train", "all"))
     p.add_argument("--object-map", default=None, help="Cornell: image -> object id mapping file (z.txt)")
     p.add_argument("--max-images", type=positive_int, default=None)
-    p.add_argument("--out", default=None, help="directory for eval.json + miss_rate_vs_fppi.png")
+    p.add_argument("--out", default=None, help="directory for eval.json, miss_rate_vs_fppi.png, examples.png")
+    p.add_argument("--examples", type=non_negative_int, default=8,
+                   help="with --out: draw this many test images with their detections (examples.png)")
     p.add_argument("--threads", type=positive_int, default=1)
     p.add_argument("--null-rule", default=None, choices=("best", "total"),
                    help="decoding: reject a proposal when null is its best class (best, the paper's) or "
@@ -53,7 +58,7 @@ def main(argv: list[str]) -> int:
     def body() -> int:
         from perception.datasets import open_dataset
         from perception.detector import CheckpointError, Detector
-        from perception.evaluate import evaluate, report
+        from perception.evaluate import draw_examples, evaluate, report
         from perception.peers import (
             MapDetector,
             is_map_checkpoint,
@@ -91,7 +96,12 @@ def main(argv: list[str]) -> int:
         res.update({"weights": str(args.weights or "models/detector/default.pt"), "data": str(args.data),
                     "format": args.format, "split": args.split, "part": args.part, "preset": det.cfg.name,
                     "null_rule": getattr(det.cfg, "null_rule", None)})
-        report(res, Path(out) if out else None, f"{det.cfg.name} detector, {args.split}-wise {args.part} split")
+        title = f"{det.cfg.name} detector, {args.split}-wise {args.part} split"
+        report(res, Path(out) if out else None, title)
+        if out and args.examples:
+            draw_examples(det, ds, Path(out) / "examples.png", f"{Path(weights).name}: {title} (ground truth green)",
+                          args.examples, args.max_images)
+            print(f"wrote {Path(out) / 'examples.png'}")
         return 0
 
     return run(PROG, body)
