@@ -48,12 +48,13 @@ from perception.reporting import atomic_path
 
 MAP_CHECKPOINT_FORMAT = "grasp-station-map-detector"
 MAP_CHECKPOINT_VERSION = 1
-SHIPPED = ("ggcnn", "grconvnet")           # models/detector/<name>.pt
+SHIPPED = ("ggcnn", "grconvnet", "grconvnet_cornell_rgb")    # models/detector/<name>.pt
 STAGES = ("preprocess", "network", "decoding")
 
 
 def resolve_peer_weights(spec: str | Path | None) -> Path:
-    """A checkpoint path, or a shipped name ("ggcnn" -> models/detector/ggcnn.pt, "grconvnet"),
+    """A checkpoint path, or a shipped name ("ggcnn" -> models/detector/ggcnn.pt, "grconvnet",
+    "grconvnet_cornell_rgb": RGB, trained on real Cornell images),
     found where perception/detector.py finds our detector's weights (which it also resolves:
     "default", "cornell_rgb", None = our default weights)."""
     if str(spec) in SHIPPED and not Path(spec).exists():
