@@ -6,7 +6,8 @@ Depth files (:func:`read_depth`): 16-bit PNG in millimetres (``scale``, default 
 float TIFF (metres; a median above 20 is taken as millimetres), or ``.npy`` in metres. A file that
 cannot be decoded raises :class:`ImageReadError` naming it. Drawing: the grasp rectangle's opening
 edges (along the closing axis, p1->p2 and p3->p4) in blue, its jaw edges (where the fingers sit,
-p2->p3 and p4->p1) in red, rank and score next to each; the top-1 is thickest.
+p2->p3 and p4->p1) in red, rank and score next to each; the top-1 is thickest; ground truth, when
+given, thin green underneath (:func:`example_grid` tiles such pictures for `eval --out`).
 
 Benchmark (:func:`benchmark`): time per image end to end (validation + crop/resize + RG-D + network
 + decoding to Grasp objects) and per stage (preprocess, backbone, proposals, heads, decoding), the
@@ -26,7 +27,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from perception.grasp import Grasp, is_correct
+from perception.grasp import Grasp, matches_any
 from perception.reporting import atomic_path
 
 OPENING_BGR = (255, 80, 0)     # blue
@@ -97,9 +98,13 @@ def write_image(path: str | Path, bgr: np.ndarray) -> None:
         tmp.write_bytes(buf.tobytes())
 
 
-def draw_grasps(rgb: np.ndarray, grasps: list[Grasp], top_k: int = 5) -> np.ndarray:
-    """BGR image with the top_k grasps drawn (opening edges blue, jaw edges red)."""
+def draw_grasps(rgb: np.ndarray, grasps: list[Grasp], top_k: int = 5,
+                truths: Sequence[Grasp] = ()) -> np.ndarray:
+    """BGR image with the top_k grasps drawn (opening edges blue, jaw edges red) over the
+    ground-truth rectangles ``truths`` (thin, green)."""
     img = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    for g in truths:
+        cv2.polylines(img, [np.round(g.corners()).astype(np.int32)], True, TRUTH_BGR, 1, cv2.LINE_AA)
     for rank, g in reversed(list(enumerate(grasps[:top_k]))):
         p = np.round(g.corners()).astype(np.int32)
         t = 3 if rank == 0 else 1
@@ -117,13 +122,6 @@ def draw_grasps(rgb: np.ndarray, grasps: list[Grasp], top_k: int = 5) -> np.ndar
     return img
 
 
-def draw_truths(bgr: np.ndarray, truths: Sequence[Grasp]) -> np.ndarray:
-    """``bgr`` with the ground-truth rectangles drawn thin in green (in place, returned)."""
-    for g in truths:
-        cv2.polylines(bgr, [np.round(g.corners()).astype(np.int32)], True, TRUTH_BGR, 1, cv2.LINE_AA)
-    return bgr
-
-
 def example_grid(examples: Sequence[tuple[np.ndarray, list[Grasp], list[Grasp]]], title: str,
                  top_k: int = 3, cols: int = 4) -> np.ndarray:
     """One BGR picture of (rgb, ranked detections, ground truths) examples: ground truth thin green
@@ -132,11 +130,10 @@ def example_grid(examples: Sequence[tuple[np.ndarray, list[Grasp], list[Grasp]]]
     h, w = examples[0][0].shape[:2]
     tiles = []
     for rgb, preds, truths in examples:
-        base = draw_truths(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), truths)
-        tile = draw_grasps(cv2.cvtColor(base, cv2.COLOR_BGR2RGB), preds, top_k)
-        hit = bool(preds) and any(is_correct(preds[0], t) for t in truths)
+        tile = draw_grasps(rgb, preds, top_k, truths)
+        hit = bool(preds) and matches_any(preds[0], truths)
         caption = "top-1 correct" if hit else ("top-1 wrong" if preds else "no grasp")
-        cv2.putText(tile, caption, (8, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+        cv2.putText(tile, caption, (8, tile.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
                     TRUTH_BGR if hit else JAW_BGR, 1, cv2.LINE_AA)
         tiles.append(cv2.resize(tile, (w, h)))
     tiles += [np.full_like(tiles[0], 255)] * (-len(tiles) % cols)

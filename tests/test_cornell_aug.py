@@ -261,17 +261,17 @@ def test_shipped_grconvnet_cornell_model_finds_real_grasps():
     # the shipped GR-ConvNet trained on the real images (models/detector/GRCONVNET_CORNELL_RGB_MODEL_CARD.md)
     # on the first 40 image-wise test images: a correct top grasp on most; the same network with
     # random weights (the same decoding) on almost none
-    from perception.datasets import open_dataset
-    from perception.grasp import is_correct
-    from perception.peers import load_map_detector
     import torch
+    from perception.datasets import open_dataset
+    from perception.grasp import matches_any
+    from perception.peers import load_map_detector
     from perception.peers.config import build_network
 
     det = load_map_detector("grconvnet_cornell_rgb", num_threads=1)
     assert det.cfg.name == "grconvnet" and det.cfg.input_mode == "rgb"
     ds = open_dataset(DATA, "cornell-aug", "image", "test")
     samples = [ds[k] for k in range(40)]
-    hits = lambda d: sum(bool(g) and any(is_correct(g[0], t) for t in s.grasps)
+    hits = lambda d: sum(bool(g) and matches_any(g[0], s.grasps)
                          for s, g in zip(samples, d.detect([s.rgb for s in samples], [None] * 40)))
     assert hits(det) >= 28, hits(det)          # measured 37 of these 40 (75.4 % on the whole split)
     torch.manual_seed(0)

@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from perception.camera import pixel_at
-from perception.grasp import Grasp, is_correct
+from perception.grasp import Grasp, matches_any
 from planning.gripper import WSG50, GripperGeometry
 from planning.motion import PickPlan
 from station.sim.builder import Station, StationObject
@@ -84,7 +84,7 @@ def is_detected(grasp: Grasp, label: np.ndarray | None, truths: dict[int, list[G
     centre (by the label image; else of ``object_id``)?"""
     oid = pixel_at(label, grasp.center_px) or 0
     truth = truths.get(oid) or truths.get(object_id, [])
-    return any(is_correct(grasp, t) for t in truth)
+    return matches_any(grasp, truth)
 
 
 def between_fingers(p_G: np.ndarray, opening_m: float, gripper: GripperGeometry = WSG50) -> bool:
