@@ -12,11 +12,15 @@ jaw across it) are split into "object" (more than ``min_object_height_m`` above 
 "table"; the surface height is the median of the object heights (edges, holes and speckle do not
 move a median), falling back to the table when the rectangle centre sees no object. The pad centre
 (the grasp-frame origin) is placed ``grasp_depth_m`` below that surface, but never so low that the
-finger tips come within ``tip_clearance_m`` of the table. Optionally (``thin_extent_m`` > 0, off by
-default: on the bowl's rim it made things worse in simulation) thin parts (the object's extent
-along the closing axis, scanned in the depth image, below ``thin_extent_m``) are grasped
-``thin_grasp_depth_m`` below their top (the 90th percentile of the region's heights), since
-a wall may slope below its edge and slip out of parallel pads (a bowl's rim).
+finger tips come within ``tip_clearance_m`` of the table. Each finger then descends on its own
+footprint (finger landing): the grasp is lifted until both tips clear what the depth image shows
+there, and a lift that leaves the tips above everything between the pads (less than
+``min_pad_overlap_m`` to squeeze) rejects the grasp, so the planner tries the next one.
+Optionally (``thin_extent_m`` > 0, off by default: on the bowl's rim it made things worse in
+simulation) thin parts (the object's extent along the closing axis, scanned in the depth image,
+below ``thin_extent_m``) are grasped ``thin_grasp_depth_m`` below their top (the 90th percentile
+of the region's heights), since a wall may slope below its edge and slip out of parallel pads (a
+bowl's rim).
 
 Opening: the rectangle's opening back-projected onto the surface plane, widened by
 ``opening_margin_frac`` and ``opening_margin_m``, and at least the object's own extent along the
@@ -49,6 +53,7 @@ class BackprojectionParams:
     grasp_depth_m: float = 0.025       # pad centre below the object's top surface
     max_grasp_fraction: float = 0.6    # ... but at most this fraction of the object's height
     finger_landing: bool = True        # lift the grasp so each finger tip clears its footprint (the bowl: the inner tip no longer lands on the curved inside)
+    min_pad_overlap_m: float = 0.002   # a landing lift that leaves the pads less of the object than this rejects the grasp (0 = off)
     thin_extent_m: float = 0.0         # narrower than this along the closing axis = a thin part
     thin_grasp_depth_m: float = 0.008  # ... grasped this far below its top
     tip_clearance_m: float = 0.003     # finger tips stay this far above the table (flat objects)
@@ -316,7 +321,20 @@ def backproject_grasp(grasp: Grasp, depth_m: np.ndarray, intrinsics: CameraIntri
             if len(zf):
                 under.append(float(np.percentile(zf, 95)))
         if under:
-            z_G = max(z_G, max(under) + gripper.tip_depth_m + p.tip_clearance_m)
+            z_land = max(under) + gripper.tip_depth_m + p.tip_clearance_m
+            if z_land > z_G and p.min_pad_overlap_m > 0:
+                # Lifted: is anything left between the pads? A finger that must land on something
+                # as high as what lies between them would close above the object (the household
+                # glasses: a finger on the folded temple or the far rim, 2 of their 10 misses of seed 0).
+                zs = _local_heights(depth_m, intrinsics, X_WC, _rect_samples(grasp, half_open_px, fw))
+                zs = zs[np.isfinite(zs)]
+                top_between = float(np.percentile(zs, 99)) if len(zs) else table_z
+                if z_land - gripper.tip_depth_m > top_between - p.min_pad_overlap_m:
+                    raise BackprojectionError(
+                        f"a finger would land {1000 * (max(under) - table_z):.1f} mm above the "
+                        f"table, its tip above the {1000 * (top_between - table_z):.1f} mm the "
+                        f"pads should squeeze")
+            z_G = max(z_G, z_land)
 
     X_WG = np.eye(4)
     X_WG[:3, :3] = R_WG

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -88,7 +89,10 @@ def test_backprojection_tilted_camera_and_robust_to_holes():
     truth[:3, :3] = top_down_rotation(np.array([math.cos(0.6), math.sin(0.6), 0.0]))
     truth[:3, 3] = [0.55, 0.05, 0.06]
     g = project_grasp_pose(truth, 0.04, 0.015, INTR, X_WC)
-    gp = backproject_grasp(g, depth, INTR, X_WC, table_z=TABLE_Z, params=NO_MARGIN)
+    # A 4 cm opening on a 6 cm box lands both fingers on its top (a grasp the landing check
+    # rejects, test below): this test is about reading depth, so it skips the landing.
+    params = replace(NO_MARGIN, finger_landing=False)
+    gp = backproject_grasp(g, depth, INTR, X_WC, table_z=TABLE_Z, params=params)
     assert abs(gp.surface_z_m - 0.06) < 5e-4
     np.testing.assert_allclose(gp.position[:2], truth[:2, 3], atol=1e-3)
     assert abs(gp.closing_axis_W @ truth[:3, 0]) > math.cos(math.radians(0.5))
@@ -131,6 +135,38 @@ def test_grasp_height_respects_the_table_and_opening_covers_the_object():
     assert tip_z >= TABLE_Z + BackprojectionParams().tip_clearance_m - 1e-9
     assert gp.extent_m is not None and abs(gp.extent_m - 0.09) < 3e-3
     assert gp.opening_m >= 0.09 + 0.01 and gp.opening_m <= WSG50.max_opening_m
+
+
+def test_a_finger_landing_as_high_as_the_object_rejects_the_grasp():
+    """Finger landing lifts a grasp whose finger footprint holds something tall; when the lift puts
+    the tips above everything between the pads, the grasp would close on air: it is rejected (the
+    planner then tries the next candidate), and a lift that leaves the pads enough is kept."""
+    from planning.backprojection import BackprojectionError
+    X_WC = look_at([0.5, 0.0, 0.9], [0.5, 0.0, 0.0])
+    X = np.eye(4)
+    X[:3, :3] = top_down_rotation(np.array([1.0, 0.0, 0.0]))
+    X[:3, 3] = [0.5, 0.0, 0.01]
+    opening = 0.05                        # fingers land at x = 0.5 +- (0.025 .. 0.037)
+    low = (0.49, 0.51, -0.01, 0.01, 0.010)             # 10 mm tall, between the pads
+    params = BackprojectionParams(opening_margin_frac=0.0, opening_margin_m=0.0, scan_factor=0.0)
+    g = project_grasp_pose(X, opening, 0.02, INTR, X_WC, surface_z=0.01)
+
+    alone = backproject_grasp(g, render_boxes(X_WC, [low]), INTR, X_WC, TABLE_Z, params=params)
+    assert alone.position[2] - WSG50.tip_depth_m < 0.005          # tips low on the object
+
+    tall = (0.525, 0.545, -0.02, 0.02, 0.012)          # a 12 mm neighbour under one finger
+    with pytest.raises(BackprojectionError, match="finger would land"):
+        backproject_grasp(g, render_boxes(X_WC, [low, tall]), INTR, X_WC, TABLE_Z, params=params)
+
+    # A 4 mm neighbour lifts the grasp but leaves the pads 10 - 4 - 3 (clearance) = 3 mm: kept.
+    short = (0.525, 0.545, -0.02, 0.02, 0.004)
+    lifted = backproject_grasp(g, render_boxes(X_WC, [low, short]), INTR, X_WC, TABLE_Z, params=params)
+    tip_z = lifted.position[2] - WSG50.tip_depth_m
+    assert 0.004 < tip_z < 0.010 - params.min_pad_overlap_m
+    off = BackprojectionParams(opening_margin_frac=0.0, opening_margin_m=0.0, scan_factor=0.0,
+                               min_pad_overlap_m=0.0)
+    assert backproject_grasp(g, render_boxes(X_WC, [low, tall]), INTR, X_WC, TABLE_Z,
+                             params=off).position[2] - WSG50.tip_depth_m > 0.012
 
 
 def test_segmentation_and_center_policy():
