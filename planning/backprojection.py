@@ -324,8 +324,9 @@ def backproject_grasp(grasp: Grasp, depth_m: np.ndarray, intrinsics: CameraIntri
             z_land = max(under) + gripper.tip_depth_m + p.tip_clearance_m
             if z_land > z_G and p.min_pad_overlap_m > 0:
                 # Lifted: is anything left between the pads? A finger that must land on something
-                # as high as what lies between them would close above the object (the household
-                # glasses: a finger on the folded temple or the far rim, 2 of their 10 misses of seed 0).
+                # as high as what lies between them closes above the object (a finger on the
+                # household glasses' folded temple or the banana's end: 7 of the detector's 600
+                # pick trials, all misses before this check and lifts with the next candidate).
                 zs = _local_heights(depth_m, intrinsics, X_WC, _rect_samples(grasp, half_open_px, fw))
                 zs = zs[np.isfinite(zs)]
                 top_between = float(np.percentile(zs, 99)) if len(zs) else table_z
