@@ -321,21 +321,23 @@ def backproject_grasp(grasp: Grasp, depth_m: np.ndarray, intrinsics: CameraIntri
             if len(zf):
                 under.append(float(np.percentile(zf, 95)))
         if under:
-            z_land = max(under) + gripper.tip_depth_m + p.tip_clearance_m
-            if z_land > z_G and p.min_pad_overlap_m > 0:
+            landing_z = max(under)
+            tip_z = landing_z + p.tip_clearance_m
+            if tip_z + gripper.tip_depth_m > z_G and p.min_pad_overlap_m > 0:
                 # Lifted: is anything left between the pads? A finger that must land on something
                 # as high as what lies between them closes above the object (a finger on the
                 # household glasses' folded temple or the banana's end: 7 of the detector's 600
                 # pick trials, all misses before this check and lifts with the next candidate).
-                zs = _local_heights(depth_m, intrinsics, X_WC, _rect_samples(grasp, half_open_px, fw))
-                zs = zs[np.isfinite(zs)]
-                top_between = float(np.percentile(zs, 99)) if len(zs) else table_z
-                if z_land - gripper.tip_depth_m > top_between - p.min_pad_overlap_m:
+                z_between = _local_heights(depth_m, intrinsics, X_WC,
+                                           _rect_samples(grasp, half_open_px, fw))
+                z_between = z_between[np.isfinite(z_between)]
+                top_between = float(np.percentile(z_between, 99)) if len(z_between) else table_z
+                if tip_z > top_between - p.min_pad_overlap_m:
                     raise BackprojectionError(
-                        f"a finger would land {1000 * (max(under) - table_z):.1f} mm above the "
+                        f"a finger would land {1000 * (landing_z - table_z):.1f} mm above the "
                         f"table, its tip above the {1000 * (top_between - table_z):.1f} mm the "
                         f"pads should squeeze")
-            z_G = max(z_G, z_land)
+            z_G = max(z_G, tip_z + gripper.tip_depth_m)
 
     X_WG = np.eye(4)
     X_WG[:3, :3] = R_WG

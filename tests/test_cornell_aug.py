@@ -30,7 +30,7 @@ from perception.datasets.cornell_aug import (
     read_annotation,
 )
 from perception.evaluate import Evaluation
-from perception.grasp import Grasp, angle_difference_deg
+from perception.grasp import Grasp, angle_difference_deg, matches_any
 
 SHARED = Path(os.environ.get("GRASP_STATION_SHARED_DATA")
               or Path(__file__).resolve().parents[1].parent / "shared" / "data")
@@ -241,9 +241,7 @@ def test_eval_command_part_all(tmp_path, capsys):
 def test_shipped_cornell_model_finds_real_grasps():
     # the shipped real-image model (models/detector/CORNELL_RGB_MODEL_CARD.md: 89.5 % top-1 on the
     # 976 image-wise test images) on the first 40 of them: well above chance, RGB only
-    from perception.datasets import open_dataset
     from perception.detector import Detector
-    from perception.grasp import is_correct
 
     det = Detector.from_pretrained("cornell_rgb", backend="torch")
     assert det.cfg.input_mode == "rgb"
@@ -252,7 +250,7 @@ def test_shipped_cornell_model_finds_real_grasps():
     for k in range(40):
         s = ds[k]
         grasps = det.detect(s.rgb, None)
-        hits += bool(grasps) and any(is_correct(grasps[0], t) for t in s.grasps)
+        hits += bool(grasps) and matches_any(grasps[0], s.grasps)
     assert hits >= 24, hits            # >= 60 % (measured 89.5 % on the whole split)
 
 
@@ -262,8 +260,6 @@ def test_shipped_grconvnet_cornell_model_finds_real_grasps():
     # on the first 40 image-wise test images: a correct top grasp on most; the same network with
     # random weights (the same decoding) on almost none
     import torch
-    from perception.datasets import open_dataset
-    from perception.grasp import matches_any
     from perception.peers import load_map_detector
     from perception.peers.config import build_network
 

@@ -11,6 +11,7 @@ import pytest
 from perception.camera import CameraIntrinsics, look_at
 from perception.grasp import Grasp
 from planning.backprojection import (
+    BackprojectionError,
     BackprojectionParams,
     backproject_grasp,
     estimate_table_z,
@@ -163,8 +164,7 @@ def test_a_finger_landing_as_high_as_the_object_rejects_the_grasp():
     lifted = backproject_grasp(g, render_boxes(X_WC, [low, short]), INTR, X_WC, TABLE_Z, params=params)
     tip_z = lifted.position[2] - WSG50.tip_depth_m
     assert 0.004 < tip_z < 0.010 - params.min_pad_overlap_m
-    off = BackprojectionParams(opening_margin_frac=0.0, opening_margin_m=0.0, scan_factor=0.0,
-                               min_pad_overlap_m=0.0)
+    off = replace(params, min_pad_overlap_m=0.0)
     assert backproject_grasp(g, render_boxes(X_WC, [low, tall]), INTR, X_WC, TABLE_Z,
                              params=off).position[2] - WSG50.tip_depth_m > 0.012
 
