@@ -79,6 +79,37 @@ def test_source_pairs_say_whether_the_intervals_overlap(capsys):
     assert "90.0 % [59.6, 98.2]" in out and "not separated at these trial counts" in out
 
 
+def test_pick_seeds_pools_the_trials_of_every_seed_set(tmp_path, monkeypatch, capsys):
+    """``pick --seeds 0 1 2``: every seed set runs, the tables pool all trials (one Wilson
+    interval over them, not an average of rates), and a row per seed set keeps them apart."""
+    import station.commands.pick as pick_cmd
+    from station import cli
+
+    ran = []
+
+    def fake_protocol(objects, trials, policies, source, seed, *args, **kwargs):
+        ran.append((source, seed))
+        return [_trial("household/ball", "center", k < 8 + seed, True, source) for k in range(10)]
+
+    monkeypatch.setattr(pick_cmd, "run_protocol", fake_protocol)
+    out = tmp_path / "pick.json"
+    assert cli.main(["pick", "--sources", "detector,oracle", "--policy", "center", "--seeds", "0", "1",
+                     "2", "--json", str(out)]) == 0
+    assert ran == [("detector", 0), ("detector", 1), ("detector", 2),
+                   ("oracle", 0), ("oracle", 1), ("oracle", 2)]
+    body = json.loads(out.read_text())
+    assert len(body["trials"]) == 60 and {t["seed_set"] for t in body["trials"]} == {0, 1, 2}
+    assert body["summary"]["table"][-1]["center physical"] == rate_record(27, 30)    # 8 + 9 + 10
+    rows = {row["seed"]: row for row in body["by_seed"]}
+    assert rows[1]["detector center phys"] == rate_record(9, 10)
+    assert rows["pooled"]["oracle center phys"] == rate_record(27, 30)
+    assert "seed sets 0, 1, 2 pooled" in capsys.readouterr().out
+
+    before = out.read_text()
+    assert cli.main(["pick", "--seeds", "3", "3", "--json", str(out)]) == 2     # one line, nothing written
+    assert "given twice" in capsys.readouterr().err and out.read_text() == before
+
+
 # ---------------------------------------------------------------------- clearing
 def _pick(outcome, n_on_table):
     return {"outcome": outcome, "n_on_table": n_on_table, "cleared": ["x"] if outcome == "cleared" else [],

@@ -14,6 +14,8 @@ from station.trials.protocol import run_protocol
 from station.trials.report import (
     print_source_comparison,
     print_summary,
+    printable,
+    seed_table,
     source_comparison,
     source_pairs,
     summarize,
@@ -38,6 +40,9 @@ def parser() -> argparse.ArgumentParser:
                    help="placements per object (default 10)")
     p.add_argument("--policy", default="both", choices=("top1", "center", "both"))
     common.add_seed(p)
+    p.add_argument("--seeds", nargs="+", type=common.non_negative_int, default=None, metavar="S",
+                   help="several seed sets, run one after another and pooled: the tables below "
+                        "cover all their trials, plus one row per seed set (overrides --seed)")
     common.add_workers(p)
     common.add_ray(p)
     common.add_json(p, "out/pick.json")
@@ -60,6 +65,10 @@ def _run(args) -> int:
     unknown = [s for s in sources if s not in source_names()]
     if unknown:
         raise common.UsageError(f"--sources: unknown {unknown}; choose from {source_names()}")
+    seeds = args.seeds or [args.seed]
+    if len(set(seeds)) < len(seeds):
+        raise common.UsageError(f"--seeds {' '.join(map(str, seeds))}: a seed set given twice "
+                                "would count its trials twice")
     objects = common.objects_arg(args.objects)
     config = common.load_station_config(args.config)
     if args.json:
@@ -70,23 +79,32 @@ def _run(args) -> int:
     meshcat = common.start_viewer(args.meshcat, args.record)
     policies = ("top1", "center") if args.policy == "both" else (args.policy,)
     t0 = time.perf_counter()
+    pooled = f"; seed sets {', '.join(map(str, seeds))} pooled" if len(seeds) > 1 else ""
     results, summaries = [], {}
     for source in sources:
-        rs = run_protocol(objects, args.trials, policies, source, args.seed, workers,
-                          config.to_yaml(), args.wall_limit, args.only, True, meshcat,
-                          closed_loop=not args.open_loop,
-                          record=args.record if source == sources[0] else None, ray_address=ray,
-                          source_options=options.get(source))
-        if not rs:
-            raise common.UsageError(f"--only {' '.join(args.only or [])}: matches no object")
+        rs = []
+        for seed in seeds:
+            first = source == sources[0] and seed == seeds[0]
+            got = run_protocol(objects, args.trials, policies, source, seed, workers,
+                               config.to_yaml(), args.wall_limit, args.only, True, meshcat,
+                               closed_loop=not args.open_loop,
+                               record=args.record if first else None, ray_address=ray,
+                               source_options=options.get(source))
+            if not got:
+                raise common.UsageError(f"--only {' '.join(args.only or [])}: matches no object")
+            rs += [{**r, "seed_set": seed} for r in got]
         summaries[source] = summarize(rs)
-        print_summary(summaries[source], source)
+        print_summary(summaries[source], source + pooled)
         print()
         results += rs
     if len(sources) > 1:
         print_source_comparison(results)
         print()
         print_table("Timing by source (medians per trial)", timing_by_source(results))
+    if len(seeds) > 1:
+        print()
+        print_table("Seed sets (physical; rate [Wilson 95 % interval])",
+                    printable(seed_table(results)))
     print(f"\n{len(results)} trials in {time.perf_counter() - t0:.1f} s with "
           f"{f'Ray ({ray})' if ray else f'{workers} worker(s)'}")
     if args.json:
@@ -95,6 +113,7 @@ def _run(args) -> int:
                                **({"comparison": {"table": source_comparison(results),
                                                   "pairs": source_pairs(results)}}
                                   if len(sources) > 1 else {}),
+                               **({"by_seed": seed_table(results)} if len(seeds) > 1 else {}),
                                "trials": results})
         print(f"wrote {args.json}")
     return 0

@@ -181,6 +181,23 @@ def print_source_comparison(results: list[dict]) -> None:
              "verdict": p["verdict"]} for p in pairs])
 
 
+def seed_table(results: list[dict]) -> list[dict]:
+    """Several seed sets (``pick --seeds``): a row per seed set and a pooled row, each with a
+    ``<source> <policy> phys`` rate record per (source, policy) (``printable`` formats them).
+    Pooling is over trials: the pooled interval is the Wilson interval of all of them."""
+    keys = list(dict.fromkeys((r["source"], r["policy"]) for r in results))
+    seeds = list(dict.fromkeys(r["seed_set"] for r in results))
+    rows = []
+    for seed in seeds + [None]:
+        row = {"seed": "pooled" if seed is None else seed}
+        for src, pol in keys:
+            rs = [r for r in results if r["source"] == src and r["policy"] == pol
+                  and (seed is None or r["seed_set"] == seed)]
+            row[f"{src} {pol} phys"] = _rates(rs)[1]
+        rows.append(row)
+    return rows
+
+
 def timing_by_source(results: list[dict]) -> list[dict]:
     """Median detect / select / plan / image-to-plan ms and trial wall / sim s, per source."""
     med = median
