@@ -41,8 +41,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default="both", choices=("top1", "center", "both"))
     common.add_seed(p)
     p.add_argument("--seeds", nargs="+", type=common.non_negative_int, default=None, metavar="S",
-                   help="several seed sets, run one after another and pooled: the tables below "
-                        "cover all their trials, plus one row per seed set (overrides --seed)")
+                   help="several seed sets, run one after another and pooled: every table covers "
+                        "all their trials, plus a row per seed set (overrides --seed)")
     common.add_workers(p)
     common.add_ray(p)
     common.add_json(p, "out/pick.json")
