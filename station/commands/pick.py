@@ -101,10 +101,10 @@ def _run(args) -> int:
         print_source_comparison(results)
         print()
         print_table("Timing by source (medians per trial)", timing_by_source(results))
-    if len(seeds) > 1:
+    by_seed = seed_table(results) if len(seeds) > 1 else None
+    if by_seed:
         print()
-        print_table("Seed sets (physical; rate [Wilson 95 % interval])",
-                    printable(seed_table(results)))
+        print_table("Seed sets (physical; rate [Wilson 95 % interval])", printable(by_seed))
     print(f"\n{len(results)} trials in {time.perf_counter() - t0:.1f} s with "
           f"{f'Ray ({ray})' if ray else f'{workers} worker(s)'}")
     if args.json:
@@ -113,7 +113,7 @@ def _run(args) -> int:
                                **({"comparison": {"table": source_comparison(results),
                                                   "pairs": source_pairs(results)}}
                                   if len(sources) > 1 else {}),
-                               **({"by_seed": seed_table(results)} if len(seeds) > 1 else {}),
+                               **({"by_seed": by_seed} if by_seed else {}),
                                "trials": results})
         print(f"wrote {args.json}")
     return 0

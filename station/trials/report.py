@@ -127,6 +127,12 @@ def print_summary(summary: dict, source: str) -> None:
 
 
 # ---------------------------------------------------------------------- several sources
+def _by_source_policy(results: list[dict], keys: list[tuple[str, str]]) -> dict:
+    """(detected, physical) rate records of ``results`` per (source, policy) in ``keys``."""
+    return {(src, pol): _rates([r for r in results if r["source"] == src and r["policy"] == pol])
+            for src, pol in keys}
+
+
 def source_comparison(results: list[dict]) -> list[dict]:
     """One table for several grasp sources run on the same seeds: a row per object, a
     ``<source> <policy> det / phys`` rate-record pair per (source, policy), an average row
@@ -135,11 +141,10 @@ def source_comparison(results: list[dict]) -> list[dict]:
     names = list(dict.fromkeys(r["object_name"] for r in results))
     rows = []
     for name in names + [None]:
+        rs = results if name is None else [r for r in results if r["object_name"] == name]
         row = {"object": "average" if name is None else name.split("/", 1)[-1]}
-        for src, pol in keys:
-            rs = [r for r in results if r["source"] == src and r["policy"] == pol
-                  and (name is None or r["object_name"] == name)]
-            row[f"{src} {pol} det"], row[f"{src} {pol} phys"] = _rates(rs)
+        for (src, pol), (det, phys) in _by_source_policy(rs, keys).items():
+            row[f"{src} {pol} det"], row[f"{src} {pol} phys"] = det, phys
         rows.append(row)
     return rows
 
@@ -189,12 +194,10 @@ def seed_table(results: list[dict]) -> list[dict]:
     seeds = list(dict.fromkeys(r["seed_set"] for r in results))
     rows = []
     for seed in seeds + [None]:
-        row = {"seed": "pooled" if seed is None else seed}
-        for src, pol in keys:
-            rs = [r for r in results if r["source"] == src and r["policy"] == pol
-                  and (seed is None or r["seed_set"] == seed)]
-            row[f"{src} {pol} phys"] = _rates(rs)[1]
-        rows.append(row)
+        rs = results if seed is None else [r for r in results if r["seed_set"] == seed]
+        rows.append({"seed": "pooled" if seed is None else seed,
+                     **{f"{src} {pol} phys": phys
+                        for (src, pol), (_, phys) in _by_source_policy(rs, keys).items()}})
     return rows
 
 
