@@ -139,7 +139,7 @@ def test_reason_codes_are_the_saved_strings(box_labels):
     """Datasets store reasons as these strings (docs/dataset_format.md): the enum must not change them."""
     assert [r.value for r in LabelReason] == [
         "ok", "off_object", "too_wide", "collision", "table", "not_antipodal", "two_objects",
-        "wrong_angle", "too_thin", "tip_contact"]
+        "wrong_angle", "too_thin", "tip_contact", "marginal"]
     g = box_labels[2].objects[0].negative_grasps[0]
     d = g.to_dict()
     assert type(d["reason"]) is str and d["reason"] == g.reason
@@ -195,3 +195,23 @@ def test_flat_glasses_have_positives_at_the_arms_tip_clearance():
     assert len(grasps) >= 5
     for g in grasps:  # the tips stay above the table by the clearance
         assert g.X_WG[2, 3] - WSG50.tip_depth_m >= LabellerParams().tip_clearance_m - 1e-9
+
+
+def test_contact_just_above_the_tips_is_neither_positive_nor_negative():
+    """A 5.5 mm flat bar: with the tips at the 3 mm clearance some contact patches are centred
+    under 1.5 mm above them, where a part can be pushed out below the fingers (the household
+    scissors' lower blade: 17 of 25 such positives lifted). Those grasps are `marginal`: neither
+    positives nor negatives. An 8 mm bar's patches sit higher: its labels are unchanged."""
+    def labels(h, sure_m):
+        spec, X = _box((0.10, 0.02, h))
+        return label_objects_3d([(spec, X)], WSG50, np.random.default_rng(0),
+                                params=LabellerParams(sure_contact_above_tip_m=sure_m)).objects[0]
+
+    sure = LabellerParams().sure_contact_above_tip_m
+    new, old = labels(0.0055, sure), labels(0.0055, 0.0)
+    assert new.rejections.get(LabelReason.MARGINAL, 0) > 0
+    assert len(new.grasps) < len(old.grasps)
+    assert all(g.reason != LabelReason.MARGINAL for g in new.negative_grasps)
+    assert len(new.negative_grasps) < len(old.negative_grasps)   # what was positive is no negative
+    new, old = labels(0.008, sure), labels(0.008, 0.0)
+    assert [g.X_WG.tolist() for g in new.grasps] == [g.X_WG.tolist() for g in old.grasps]

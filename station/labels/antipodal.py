@@ -18,6 +18,9 @@ Pure numpy / trimesh (no Drake). ``AntipodalScene`` holds a settled scene:
      pads touch (first contact from each side); no other object may lie between the fingers;
    * antipodal: the mean surface normal of each contact patch must lie inside the friction cone
      (``mu``) of the closing direction, on both sides;
+   * contact height: each patch centred at least ``min_contact_above_tip_m`` above the finger tips
+     (else ``tip_contact``); below ``sure_contact_above_tip_m`` the grasp is ``marginal``, which
+     labels it neither way;
    * width: the contact width plus the approach margin must fit the stroke;
    * collision: the swept volume of the descent (each finger box at the pre-grasp opening and the
      palm box, extended backwards along ``-z_G``) must be free of every object's points, and the
@@ -143,7 +146,8 @@ class AntipodalScene:
         zm = z[mine]
         pr, pl = xm > xr - p.patch_tolerance_m, xm < xl + p.patch_tolerance_m
         # the contacts must sit on the pads, not at the very finger tips
-        if max(zm[pr].mean(), zm[pl].mean()) > g.tip_depth_m - p.min_contact_above_tip_m:
+        contact_above_tip_m = g.tip_depth_m - max(zm[pr].mean(), zm[pl].mean())
+        if contact_above_tip_m < p.min_contact_above_tip_m:
             return LabelReason.TIP_CONTACT, info
         nr = Nm[pr].mean(axis=0)
         nl = Nm[pl].mean(axis=0)
@@ -152,6 +156,13 @@ class AntipodalScene:
         info.update(cos_r=cr, cos_l=cl)
         if min(cr, cl) < self.cos_mu:
             return LabelReason.NOT_ANTIPODAL, info
+        if contact_above_tip_m < p.sure_contact_above_tip_m:
+            # A patch centred within 1.5 mm of a tip: the household scissors' narrow grasps across
+            # both blades (the lower blade floats 0.5 mm above the tips) lifted 17 of 25 with the
+            # arm. Re-judged on their own samples, this rule marks all 8 that failed and 13 of the
+            # 17 that lifted marginal (1 of 55 wide ones); the positives it keeps lifted 56 of 58.
+            # Too unsure for a positive, lifts too often for a negative.
+            return LabelReason.MARGINAL, info
         # quality: alignment inside the cone, times how close the centre of mass is to the jaw line
         align = (min(cr, cl) - self.cos_mu) / (1 - self.cos_mu)
         com_G = (self.coms[k] - o) @ R

@@ -28,6 +28,8 @@ class LabelReason(StrEnum):
     WRONG_ANGLE = "wrong_angle"        # a positive turned away from its axis (fails one of the above)
     TOO_THIN = "too_thin"              # the contact width is below ``min_width_m``
     TIP_CONTACT = "tip_contact"        # the object would be touched only by the finger tips
+    MARGINAL = "marginal"              # contact so near the tips that the part may slip below them:
+                                       # neither a positive nor a negative (never saved as either)
 
 
 @dataclass
@@ -39,6 +41,7 @@ class LabellerParams:
     pad_below_top_m: float = 0.005       # pad centre at least this far below the object's top
     min_width_m: float = 0.004
     min_contact_above_tip_m: float = 0.001  # contact patch centre at least this far above the tips
+    sure_contact_above_tip_m: float = 0.0015  # ... and this far for a positive (between: marginal)
     sample_spacing_m: float = 0.0022     # surface sample spacing (collision resolution)
     max_samples_per_object: int = 9000
     proposals_per_object: int = 260

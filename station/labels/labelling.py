@@ -8,7 +8,9 @@ station/labels/antipodal.py accepts or rejects each proposal, then:
 * negatives: plausible grasps whose 3-D check provably fails: a positive turned by a wrong angle,
   a positive shifted off the object, and the rejected proposals (too wide for the stroke,
   colliding, not antipodal, ...), each with its ``LabelReason``; kept only if they also fail for
-  a gripper that merely grazes (``negative_graze_m``) and at the planner's pose of their rectangle.
+  a gripper that merely grazes (``negative_graze_m``) and at the planner's pose of their rectangle;
+* neither: ``marginal`` grasps (contact just above the finger tips), which lift too often to be
+  negatives and too rarely to be positives.
 
 :func:`label_objects_3d` depends only on the scene; station/labels/projection.py draws the result
 for a camera, and :func:`label_objects` does both.
@@ -142,6 +144,7 @@ def _check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, pa
 
 
 _GRAZE_CAN_CHANGE = (LabelReason.COLLISION, LabelReason.WRONG_ANGLE)
+_NOT_FAILING = (LabelReason.OK, LabelReason.MARGINAL)   # what no negative may be
 
 
 def _provably_failing(scene: AntipodalScene, check: ExecutionCheck | None, k: int, negs: list[tuple],
@@ -164,9 +167,9 @@ def _provably_failing(scene: AntipodalScene, check: ExecutionCheck | None, k: in
     for c in negs:
         _q, X, w, pre, reason = c
         if (graze > 0 and reason in _GRAZE_CAN_CHANGE
-                and scene.evaluate(k, X, pre, graze)[0] == LabelReason.OK):
+                and scene.evaluate(k, X, pre, graze)[0] in _NOT_FAILING):
             continue
-        if check is not None and check.reason(k, X, max(w, params.min_width_m) + d, graze) == LabelReason.OK:
+        if check is not None and check.reason(k, X, max(w, params.min_width_m) + d, graze) in _NOT_FAILING:
             continue
         out.append(c)
     return out
@@ -187,7 +190,7 @@ def _negatives(scene: AntipodalScene, k: int, kept: list[tuple], failed: list[tu
         side = rng.choice([-1, 1]) * rng.uniform(0.03, 0.07)
         cands.append((LabelReason.OFF_OBJECT, shift_G(X, [0, side, 0]), w, pre))
     order = rng.permutation(len(failed))
-    cands += [failed[i] for i in order]
+    cands += [failed[i] for i in order if failed[i][0] != LabelReason.MARGINAL]
     negs: list[tuple[LabelReason, np.ndarray, float, float]] = []
     for reason, X, w, pre in cands:
         if len(negs) >= 2 * params.max_negatives_per_object:
@@ -196,7 +199,7 @@ def _negatives(scene: AntipodalScene, k: int, kept: list[tuple], failed: list[tu
             # a moved positive is a negative only if it really fails; keep the real reason
             # when a shifted grasp fails for another one (e.g. it lands on a neighbour)
             r2, _info = scene.evaluate(k, X, pre)
-            if r2 == LabelReason.OK:
+            if r2 in _NOT_FAILING:
                 continue
             if reason == LabelReason.OFF_OBJECT and r2 != LabelReason.OFF_OBJECT:
                 reason = r2
