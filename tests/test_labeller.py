@@ -215,3 +215,30 @@ def test_contact_just_above_the_tips_is_neither_positive_nor_negative():
     assert len(new.negative_grasps) < len(old.negative_grasps)   # what was positive is no negative
     new, old = labels(0.008, sure), labels(0.008, 0.0)
     assert [g.X_WG.tolist() for g in new.grasps] == [g.X_WG.tolist() for g in old.grasps]
+
+
+def test_collision_negatives_also_fail_opened_to_the_full_extent():
+    """The planner opens to the object's scanned extent, so a `collision` negative must also fail
+    opened to the object's full extent in the finger band: on the flat household scissors 3-4 of
+    about 30 per placement passed that way before this rule."""
+    from station.labels.geometry import shift_G
+    from station.objects import household_object
+
+    spec = household_object("scissors")
+    X = np.eye(4)
+    X[:3, 3] = [0.55, 0.0, -spec.visual_mesh.bounds[0, 2]]
+    params = LabellerParams()
+    checked = 0
+    for seed in (0, 1):
+        labels = label_objects_3d([(spec, X)], WSG50, np.random.default_rng(seed), params=params)
+        scene = AntipodalScene([(spec, X)], WSG50, 0.0, params, np.random.default_rng(seed))
+        for g in labels.objects[0].negative_grasps:
+            wide = scene.band_extent(0, g.X_WG)
+            pre = None if wide is None else wide[1] - wide[0] + 2 * params.approach_margin_m
+            if g.reason != LabelReason.COLLISION or pre is None or pre > WSG50.max_opening_m:
+                continue
+            X2 = shift_G(g.X_WG, [(wide[0] + wide[1]) / 2, 0, 0])
+            reason = scene.evaluate(0, X2, pre, params.negative_graze_m)[0]
+            assert reason not in (LabelReason.OK, LabelReason.MARGINAL)
+            checked += 1
+    assert checked >= 20

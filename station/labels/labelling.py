@@ -121,13 +121,11 @@ def _check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, pa
         if reason == LabelReason.COLLISION:
             # the object may widen away from the ray's height: open to its full extent in the
             # finger band (if that fits the stroke) and try again
-            wide = scene.band_extent(k, X)
-            if wide is not None and wide[1] - wide[0] + 2 * params.approach_margin_m <= gripper.max_opening_m:
-                X2 = shift_G(X, [(wide[0] + wide[1]) / 2, 0, 0])
-                pre2 = wide[1] - wide[0] + 2 * params.approach_margin_m
-                r2, info2 = scene.evaluate(k, X2, pre2)
+            wide = _widened(scene, k, X, params)
+            if wide is not None:
+                r2, info2 = scene.evaluate(k, *wide)
                 if r2 == LabelReason.OK:
-                    X, pre, reason, info = X2, pre2, r2, info2
+                    X, pre, reason, info = *wide, r2, info2
         if reason == LabelReason.OK:
             # recentre on the contacts and re-check with the final pre-grasp opening
             Xc = shift_G(X, [(info["xl"] + info["xr"]) / 2, 0, 0])
@@ -143,6 +141,19 @@ def _check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, pa
     return good, failed
 
 
+def _widened(scene: AntipodalScene, k: int, X: np.ndarray,
+             params: LabellerParams) -> tuple[np.ndarray, float] | None:
+    """(X_WG, pre-grasp opening) centred on and opened to object k's full extent in the finger
+    band at X, or None where that does not fit the stroke."""
+    wide = scene.band_extent(k, X)
+    if wide is None:
+        return None
+    pre = wide[1] - wide[0] + 2 * params.approach_margin_m
+    if pre > scene.gripper.max_opening_m:
+        return None
+    return shift_G(X, [(wide[0] + wide[1]) / 2, 0, 0]), pre
+
+
 _GRAZE_CAN_CHANGE = (LabelReason.COLLISION, LabelReason.WRONG_ANGLE)
 _NOT_FAILING = (LabelReason.OK, LabelReason.MARGINAL)   # what no negative may be
 
@@ -155,7 +166,8 @@ def _provably_failing(scene: AntipodalScene, check: ExecutionCheck | None, k: in
     (station/labels/execution.py; one the planner cannot place keeps its label). At the
     labeller's own pose only a collision can turn into a pass when the gripper is narrowed (every
     later test is the same), so only `collision` and `wrong_angle` negatives (a turned positive:
-    its failure was not recorded) are checked again there.
+    its failure was not recorded) are checked again there; a `collision` negative must also fail
+    opened to the object's full extent in the finger band.
 
     Positives are not re-judged: at the planner's pose the check rejects most bowl positives
     (a sloped wall: `not_antipodal`; the finger column grazing the rim: `collision`), yet 13 of 13
@@ -169,6 +181,13 @@ def _provably_failing(scene: AntipodalScene, check: ExecutionCheck | None, k: in
         if (graze > 0 and reason in _GRAZE_CAN_CHANGE
                 and scene.evaluate(k, X, pre, graze)[0] in _NOT_FAILING):
             continue
+        if reason == LabelReason.COLLISION:
+            # opened to the object's full extent in the band (the planner opens to the scanned
+            # extent) it may pass: on the household scissors 3-4 of 30 collision negatives per
+            # placement did, and 6 of 61 executed ones lifted (validate-labels, 2026-12-15)
+            wide = _widened(scene, k, X, params)
+            if wide is not None and scene.evaluate(k, *wide, graze)[0] in _NOT_FAILING:
+                continue
         if check is not None and check.reason(k, X, max(w, params.min_width_m) + d, graze) in _NOT_FAILING:
             continue
         out.append(c)
