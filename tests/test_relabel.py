@@ -105,8 +105,10 @@ def test_a_finger_that_only_grazes_the_object_does_not_make_a_negative():
     assert scene.evaluate(0, X, 0.028)[0] == LabelReason.COLLISION
     assert scene.evaluate(0, X, 0.028, graze_m=0.003)[0] != LabelReason.COLLISION
     assert scene.evaluate(0, X, 0.020, graze_m=0.003)[0] == LabelReason.COLLISION   # 5 mm: not a graze
-    banana = spec.object_spec(40001, 0)          # a generated banana: its low grasps graze the tube
-    objs = [(banana, _at(banana.visual_mesh, 1)[1])]
+    # a generated glasses instance: most collision negatives that only graze also pass opened to
+    # the full extent (the banana's did; that rule now drops them); here the graze rule drops one more
+    glasses = spec.object_spec(41001, 0)
+    objs = [(glasses, _at(glasses.visual_mesh, 1)[1])]
     own_pose = LabellerParams(judge_at_planner_pose=False)       # the graze rule alone
     strict = label_objects_3d(objs, WSG50, np.random.default_rng(0), 0.0, own_pose)
     lax = label_objects_3d(objs, WSG50, np.random.default_rng(0), 0.0,
