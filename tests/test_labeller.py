@@ -221,7 +221,7 @@ def test_collision_negatives_also_fail_opened_to_the_full_extent():
     """The planner opens to the object's scanned extent, so a `collision` negative must also fail
     opened to the object's full extent in the finger band: on the flat household scissors 3-4 of
     about 30 per placement passed that way before this rule."""
-    from station.labels.geometry import shift_G
+    from station.labels.labelling import _widened
     from station.objects import household_object
 
     spec = household_object("scissors")
@@ -233,12 +233,10 @@ def test_collision_negatives_also_fail_opened_to_the_full_extent():
         labels = label_objects_3d([(spec, X)], WSG50, np.random.default_rng(seed), params=params)
         scene = AntipodalScene([(spec, X)], WSG50, 0.0, params, np.random.default_rng(seed))
         for g in labels.objects[0].negative_grasps:
-            wide = scene.band_extent(0, g.X_WG)
-            pre = None if wide is None else wide[1] - wide[0] + 2 * params.approach_margin_m
-            if g.reason != LabelReason.COLLISION or pre is None or pre > WSG50.max_opening_m:
+            wide = _widened(scene, 0, g.X_WG, params) if g.reason == LabelReason.COLLISION else None
+            if wide is None:
                 continue
-            X2 = shift_G(g.X_WG, [(wide[0] + wide[1]) / 2, 0, 0])
-            reason = scene.evaluate(0, X2, pre, params.negative_graze_m)[0]
+            reason = scene.evaluate(0, *wide, params.negative_graze_m)[0]
             assert reason not in (LabelReason.OK, LabelReason.MARGINAL)
             checked += 1
     assert checked >= 20
