@@ -128,6 +128,7 @@ class ArmModel:
                  iiwa_sdf: Path = IIWA_SDF, wsg_sdf: Path = WSG_SDF, ee_frame: str = "iiwa_link_ee"):
         X_WBase = RigidTransform() if X_WBase is None else RigidTransform(as_pose_matrix(X_WBase))
         X_EB = RigidTransform() if X_EB is None else RigidTransform(as_pose_matrix(X_EB))
+        self.p_WBase = X_WBase.translation().copy()
         # The grasp frame in the gripper body, read from the gripper model.
         tmp = MultibodyPlant(0.0)
         wsg = Parser(tmp).AddModels(str(wsg_sdf))[0]

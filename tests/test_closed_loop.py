@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -197,3 +198,30 @@ def test_clear_one_object_into_the_bin():
     assert res.stop_reason == "nothing graspable left", (res.stop_reason, res.message, res.picks)
     assert res.cleared == res.objects and res.n_picks >= 1
     json.dumps(res.to_dict())
+
+
+@pytest.mark.parametrize("yaw_deg", [0, 45, 90, 135, -45])
+def test_the_carry_to_the_bin_turns_the_object_with_the_base_not_the_wrist(yaw_deg):
+    """Above the bin the gripper keeps the lift's closing axis, turned by the base's swing, so the
+    wrist barely turns; a fixed bin orientation spun it up to 207 degrees, flinging the object."""
+    from types import SimpleNamespace
+
+    from planning.backprojection import top_down_rotation
+    from planning.motion import ArmModel, MotionPlanner
+    from station.loop.pick_fsm import PickStateMachine
+    from station.sim.bin import BinSpec
+    from station.sim.config import StationConfig
+
+    home = np.asarray(StationConfig().robot.iiwa_home_q, float)
+    planner = MotionPlanner(ArmModel(nominal_q=home))
+    fsm = PickStateMachine(planner, home, 0.1, bin_spec=BinSpec())
+    yaw = math.radians(yaw_deg)
+    X_WG_lift = np.eye(4)
+    X_WG_lift[:3, :3] = top_down_rotation(np.array([math.cos(yaw), math.sin(yaw), 0.0]))
+    X_WG_lift[:3, 3] = [0.55, 0.0, 0.28]
+    q_lift = planner.arm.ik(X_WG_lift, home)
+    q_bin = fsm._bin_q(q_lift, SimpleNamespace(X_WG_lift=X_WG_lift))
+    assert abs(math.degrees(q_bin[6] - q_lift[6])) < 30.0
+    X_WG_bin = planner.arm.fk(q_bin)
+    assert np.all(np.abs(X_WG_bin.translation()[:2] - BinSpec().center_xy) < 0.0101)  # IK's box
+    assert X_WG_bin.rotation().matrix()[2, 2] < -0.98             # still pointing down

@@ -244,8 +244,8 @@ class PickStateMachine(LeafSystem):
             if not held and st.picks[-1].grasp is not None:
                 st = replace(st, failed=st.failed + (st.picks[-1].grasp,))
             if held and self.bin is not None:
-                return self._move(st, t, PickMode.TRANSFER, self._bin_q(st.q_end), st.w_end,
-                                  p.transfer_speed_fraction)
+                q_bin = self._bin_q(st.q_end, st.picks[-1].plan)
+                return self._move(st, t, PickMode.TRANSFER, q_bin, st.w_end, p.transfer_speed_fraction)
             # nothing held: open and go home, then look again
             return self._move(st, t, PickMode.RETURN, self.home_q, self.home_opening)
         if mode == PickMode.TRANSFER:
@@ -304,10 +304,11 @@ class PickStateMachine(LeafSystem):
         return [g for g, f in zip(ordered, flags) if not f] + [g for g, f in zip(ordered, flags) if f]
 
     # ---- motions ---------------------------------------------------------------------------------
-    def _bin_q(self, q_seed) -> np.ndarray:
-        """Arm configuration with the grasp frame above the bin, pointing down."""
+    def _bin_q(self, q_seed, plan=None) -> np.ndarray:
+        """Arm configuration with the grasp frame above the bin, pointing down, its closing axis
+        the lift's turned with the base (``_carry_axis``)."""
         X = np.eye(4)
-        X[:3, :3] = top_down_rotation(np.array([1.0, 0.0, 0.0]))
+        X[:3, :3] = top_down_rotation(self._carry_axis(plan))
         X[:3, 3] = [*self.bin.center_xy, self.bin.drop_height_m]
         q = self.planner.arm.ik(X, q_seed, position_tol=0.01, rotation_tol=math.radians(10))
         if q is None:
@@ -315,6 +316,20 @@ class PickStateMachine(LeafSystem):
         if q is None:
             raise RuntimeError(f"the bin at {self.bin.center_xy} is out of the arm's reach")
         return q
+
+    def _carry_axis(self, plan) -> np.ndarray:
+        """The closing axis above the bin: the lift's, turned about the arm's base by the azimuth
+        from the lift to the bin (world x without a plan). The wrist then barely turns on the way;
+        a fixed bin orientation spun it by up to 207 degrees with the object in the fingers."""
+        if plan is None:
+            return np.array([1.0, 0.0, 0.0])
+        x_lift = plan.X_WG_lift[:3, 0]
+        base = self.planner.arm.p_WBase
+        p_lift = plan.X_WG_lift[:3, 3] - base
+        turn = (math.atan2(self.bin.center_xy[1] - base[1], self.bin.center_xy[0] - base[0])
+                - math.atan2(p_lift[1], p_lift[0]))
+        c, s = math.cos(turn), math.sin(turn)
+        return np.array([c * x_lift[0] - s * x_lift[1], s * x_lift[0] + c * x_lift[1], 0.0])
 
     def _move(self, st: PickStatus, t: float, mode: str, q1, w1: float,
               speed_fraction: float | None = None) -> PickStatus:

@@ -18,7 +18,8 @@ class BinSpec:
     wall_height_m: float = 0.07
     wall_thickness_m: float = 0.008
     rgba: tuple[float, float, float, float] = (0.25, 0.35, 0.55, 1.0)
-    drop_height_m: float = 0.30      # grasp frame height above the bin when releasing
+    drop_height_m: float = 0.18      # grasp frame height above the bin floor when releasing
+    # (0.18: 11 cm above the rim; from 0.30 a tape roll bounced off the pile and out of the bin)
 
     def contains(self, p_W, margin_m: float = 0.02) -> bool:
         """Is a world point inside the bin (footprint + margin, below the rim + 5 cm)?"""

@@ -9,7 +9,8 @@ each lift (fingers fully closed = nothing held: go home and look again).
 
 Judging (ground truth, here only): after each pick, objects newly inside the bin are "cleared";
 otherwise the pick failed: ``missed`` (nothing held after the lift), ``dropped`` (held, but nothing
-reached the bin), and an object that left the table elsewhere is counted as ``lost``. Reported:
+reached the bin), and an object that left the table elsewhere is counted as ``lost`` (one that
+bounces out of the bin after it reached it stays cleared). Reported:
 objects cleared / placed, picks per cleared object, failures, why it stopped, and the timing medians
 (image-to-plan = detect + select + plan, per pick). Every rate comes with its Wilson 95 % interval
 (station/trials/report.py), and pick attempts (picks that were planned and executed) are grouped by
@@ -170,7 +171,8 @@ def clear_table(env, seed: int = 0, max_sim_s: float | None = None, wall_limit_s
                 rec = st.picks[judged]
                 now = {o.object_id: where(o) for o in objs}
                 new = [o.name for o in objs if now[o.object_id] == "bin" and before[o.object_id] != "bin"]
-                lost = [o.name for o in objs if now[o.object_id] == "lost" and before[o.object_id] != "lost"]
+                # off the table (an object that bounces out of the bin later stays cleared)
+                lost = [o.name for o in objs if now[o.object_id] == "lost" and before[o.object_id] == "table"]
                 if rec.outcome in (PlanOutcome.NO_GRASP, PlanOutcome.UNREACHABLE):
                     outcome = ClearOutcome(rec.outcome)
                 elif new:
