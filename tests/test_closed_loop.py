@@ -225,3 +225,13 @@ def test_the_carry_to_the_bin_turns_the_object_with_the_base_not_the_wrist(yaw_d
     X_WG_bin = planner.arm.fk(q_bin)
     assert np.all(np.abs(X_WG_bin.translation()[:2] - BinSpec().center_xy) < 0.0101)  # IK's box
     assert X_WG_bin.rotation().matrix()[2, 2] < -0.98             # still pointing down
+
+
+def test_an_object_resting_on_the_pile_in_the_bin_is_in_the_bin():
+    from station.sim.bin import BinSpec
+
+    b = BinSpec()
+    cx, cy = b.center_xy
+    assert b.contains([cx + 0.05, cy - 0.05, 0.147])       # the bowl on a 4-object pile
+    assert not b.contains([cx + 0.15, cy, 0.0])             # on the table beside the bin
+    assert not b.contains([cx, cy, 0.30])                   # above it (still in the fingers)

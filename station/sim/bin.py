@@ -21,12 +21,14 @@ class BinSpec:
     drop_height_m: float = 0.18      # grasp frame height above the bin floor when releasing
     # (0.18: 11 cm above the rim; from 0.30 a tape roll bounced off the pile and out of the bin)
 
-    def contains(self, p_W, margin_m: float = 0.02) -> bool:
-        """Is a world point inside the bin (footprint + margin, below the rim + 5 cm)?"""
+    def contains(self, p_W, margin_m: float = 0.02, pile_m: float = 0.15) -> bool:
+        """Is a world point inside the bin: its footprint + margin, below the rim + ``pile_m``?
+        An object resting on the others counts (a bowl on a 4-object pile had its origin 7.7 cm
+        above the rim); clearing judges only once the arm is back home, never holding it."""
         x, y, z = (float(v) for v in p_W)
         hx, hy = self.inner_size_m[0] / 2 + margin_m, self.inner_size_m[1] / 2 + margin_m
         return (abs(x - self.center_xy[0]) <= hx and abs(y - self.center_xy[1]) <= hy
-                and z <= self.wall_height_m + 0.05)
+                and z <= self.wall_height_m + pile_m)
 
 
 def add_bin(plant, spec: BinSpec):
