@@ -219,12 +219,24 @@ def test_the_carry_to_the_bin_turns_the_object_with_the_base_not_the_wrist(yaw_d
     X_WG_lift = np.eye(4)
     X_WG_lift[:3, :3] = top_down_rotation(np.array([math.cos(yaw), math.sin(yaw), 0.0]))
     X_WG_lift[:3, 3] = [0.55, 0.0, 0.28]
+    X_WG_grasp = X_WG_lift.copy()
+    X_WG_grasp[2, 3] = 0.02 + 0.002 * yaw_deg / 45          # the object hangs this far below G
     q_lift = planner.arm.ik(X_WG_lift, home)
-    q_bin = fsm._bin_q(q_lift, SimpleNamespace(X_WG_lift=X_WG_lift))
+    q_bin = fsm._bin_q(q_lift, SimpleNamespace(X_WG_lift=X_WG_lift, X_WG_grasp=X_WG_grasp))
     assert abs(math.degrees(q_bin[6] - q_lift[6])) < 30.0
     X_WG_bin = planner.arm.fk(q_bin)
-    assert np.all(np.abs(X_WG_bin.translation()[:2] - BinSpec().center_xy) < 0.0101)  # IK's box
+    b = BinSpec()
+    release_z = b.wall_height_m + b.release_gap_m + X_WG_grasp[2, 3]   # its bottom 8 cm above the rim
+    assert np.all(np.abs(X_WG_bin.translation() - [*b.center_xy, release_z]) < 0.0101)  # IK's box
     assert X_WG_bin.rotation().matrix()[2, 2] < -0.98             # still pointing down
+
+
+def test_a_tall_object_is_released_higher_above_the_bin():
+    from station.sim.bin import BinSpec
+
+    b = BinSpec()
+    assert b.release_height_m(0.15) - b.release_height_m(0.02) == pytest.approx(0.13)
+    assert b.release_height_m(0.02) - 0.02 > b.wall_height_m      # the bottom clears the rim
 
 
 def test_an_object_resting_on_the_pile_in_the_bin_is_in_the_bin():

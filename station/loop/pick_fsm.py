@@ -306,10 +306,12 @@ class PickStateMachine(LeafSystem):
     # ---- motions ---------------------------------------------------------------------------------
     def _bin_q(self, q_seed, plan=None) -> np.ndarray:
         """Arm configuration with the grasp frame above the bin, pointing down, its closing axis
-        the lift's turned with the base (``_carry_axis``)."""
+        the lift's turned with the base (``_carry_axis``), low enough that the object falls only
+        ``BinSpec.release_gap_m`` past the rim."""
+        hang_m = 0.15 if plan is None else plan.X_WG_grasp[2, 3] - self.params.table_z
         X = np.eye(4)
         X[:3, :3] = top_down_rotation(self._carry_axis(plan))
-        X[:3, 3] = [*self.bin.center_xy, self.bin.drop_height_m]
+        X[:3, 3] = [*self.bin.center_xy, self.bin.release_height_m(hang_m)]
         q = self.planner.arm.ik(X, q_seed, position_tol=0.01, rotation_tol=math.radians(10))
         if q is None:
             q = self.planner.arm.ik(X, None, position_tol=0.02, rotation_tol=math.radians(20))

@@ -18,8 +18,14 @@ class BinSpec:
     wall_height_m: float = 0.07
     wall_thickness_m: float = 0.008
     rgba: tuple[float, float, float, float] = (0.25, 0.35, 0.55, 1.0)
-    drop_height_m: float = 0.18      # grasp frame height above the bin floor when releasing
-    # (0.18: 11 cm above the rim; from 0.30 a tape roll bounced off the pile and out of the bin)
+    # the held object's lowest point above the rim when released (the grasp frame went to 0.30 m
+    # whatever the object: a tape roll fell 25 cm, bounced off the pile and out of the bin)
+    release_gap_m: float = 0.08
+
+    def release_height_m(self, hang_m: float) -> float:
+        """Grasp frame height to release at, for an object hanging ``hang_m`` below the frame (its
+        grasp height above the table: it rested on the table when it was grasped)."""
+        return self.wall_height_m + self.release_gap_m + max(float(hang_m), 0.0)
 
     def contains(self, p_W, margin_m: float = 0.02, pile_m: float = 0.15) -> bool:
         """Is a world point inside the bin: its footprint + margin, below the rim + ``pile_m``?
