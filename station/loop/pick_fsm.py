@@ -308,6 +308,7 @@ class PickStateMachine(LeafSystem):
         """Arm configuration with the grasp frame above the bin, pointing down, its closing axis
         the lift's turned with the base (``_carry_axis``), low enough that the object falls only
         ``BinSpec.release_gap_m`` past the rim."""
+        # without a plan, the hang that puts the frame at the old fixed 30 cm
         hang_m = 0.15 if plan is None else plan.X_WG_grasp[2, 3] - self.params.table_z
         X = np.eye(4)
         X[:3, :3] = top_down_rotation(self._carry_axis(plan))

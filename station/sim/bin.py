@@ -19,7 +19,7 @@ class BinSpec:
     wall_thickness_m: float = 0.008
     rgba: tuple[float, float, float, float] = (0.25, 0.35, 0.55, 1.0)
     # the held object's lowest point above the rim when released (the grasp frame went to 0.30 m
-    # whatever the object: a tape roll fell 25 cm, bounced off the pile and out of the bin)
+    # whatever the object: a tape roll fell 28 cm, bounced off the pile and out of the bin)
     release_gap_m: float = 0.08
 
     def release_height_m(self, hang_m: float) -> float:
