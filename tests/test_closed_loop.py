@@ -203,7 +203,7 @@ def test_clear_one_object_into_the_bin():
 @pytest.mark.parametrize("yaw_deg", [0, 45, 90, 135, -45])
 def test_the_carry_to_the_bin_turns_the_object_with_the_base_not_the_wrist(yaw_deg):
     """Above the bin the gripper keeps the lift's closing axis, turned by the base's swing, so the
-    wrist barely turns; a fixed bin orientation spun it up to 207 degrees, flinging the object."""
+    wrist barely turns; a fixed bin orientation spun it by up to 207 degrees with the object held."""
     from types import SimpleNamespace
 
     from planning.backprojection import top_down_rotation

@@ -26,6 +26,7 @@ from enum import StrEnum
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.math import RotationMatrix
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -304,12 +305,11 @@ class PickStateMachine(LeafSystem):
         return [g for g, f in zip(ordered, flags) if not f] + [g for g, f in zip(ordered, flags) if f]
 
     # ---- motions ---------------------------------------------------------------------------------
-    def _bin_q(self, q_seed, plan=None) -> np.ndarray:
+    def _bin_q(self, q_seed, plan) -> np.ndarray:
         """Arm configuration with the grasp frame above the bin, pointing down, its closing axis
         the lift's turned with the base (``_carry_axis``), low enough that the object falls only
-        ``BinSpec.release_gap_m`` past the rim."""
-        # without a plan, the hang that puts the frame at the old fixed 30 cm
-        hang_m = 0.15 if plan is None else plan.X_WG_grasp[2, 3] - self.params.table_z
+        ``BinSpec.release_gap_m`` past the rim (``plan``: the pick that is holding it)."""
+        hang_m = plan.X_WG_grasp[2, 3] - self.params.table_z
         X = np.eye(4)
         X[:3, :3] = top_down_rotation(self._carry_axis(plan))
         X[:3, 3] = [*self.bin.center_xy, self.bin.release_height_m(hang_m)]
@@ -322,17 +322,13 @@ class PickStateMachine(LeafSystem):
 
     def _carry_axis(self, plan) -> np.ndarray:
         """The closing axis above the bin: the lift's, turned about the arm's base by the azimuth
-        from the lift to the bin (world x without a plan). The wrist then barely turns on the way;
-        a fixed bin orientation spun it by up to 207 degrees with the object in the fingers."""
-        if plan is None:
-            return np.array([1.0, 0.0, 0.0])
-        x_lift = plan.X_WG_lift[:3, 0]
+        from the lift to the bin. The wrist then barely turns on the way; a fixed bin orientation
+        spun it by up to 207 degrees with the object in the fingers."""
         base = self.planner.arm.p_WBase
         p_lift = plan.X_WG_lift[:3, 3] - base
         turn = (math.atan2(self.bin.center_xy[1] - base[1], self.bin.center_xy[0] - base[0])
                 - math.atan2(p_lift[1], p_lift[0]))
-        c, s = math.cos(turn), math.sin(turn)
-        return np.array([c * x_lift[0] - s * x_lift[1], s * x_lift[0] + c * x_lift[1], 0.0])
+        return RotationMatrix.MakeZRotation(turn).matrix() @ plan.X_WG_lift[:3, 0]
 
     def _move(self, st: PickStatus, t: float, mode: str, q1, w1: float,
               speed_fraction: float | None = None) -> PickStatus:
