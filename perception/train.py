@@ -100,6 +100,7 @@ class TrainOptions:
     mix_data: str | Path | None = None      # mixed batches: a second dataset's train part ...
     mix_format: str = "ours"                # ... in this layout ...
     mix_fraction: float = 0.5               # ... as this share of every epoch's samples
+    box_loss_weight: float = 1.0            # weight of the second stage's box loss (loss_box_reg)
 
     def to_dict(self) -> dict:
         """Plain values (paths as str): stored in run.json and in last.pt (weights_only-safe)."""
@@ -304,6 +305,8 @@ def restore(state: dict, opts: TrainOptions, model: torch.nn.Module, opt: torch.
         opts = dataclasses.replace(opts, minutes=state["args"].get("minutes"))
     if total_steps is None and opts.minutes is None:
         raise TrainingInputError("--resume of a --minutes run needs its budget")
+    # the loss is part of the run, like its schedule: a resumed run keeps its box-loss weight
+    opts = dataclasses.replace(opts, box_loss_weight=state["args"].get("box_loss_weight", 1.0))
     torch.set_rng_state(state["torch_rng"])
     return step, total_steps, elapsed0, opts
 
@@ -311,14 +314,16 @@ def restore(state: dict, opts: TrainOptions, model: torch.nn.Module, opt: torch.
 # ---- one step, the log, checkpoints -------------------------------------------------------------
 def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer, images: torch.Tensor,
                targets: list[dict], lr: float, device: torch.device,
-               step: int) -> tuple[dict[str, float], float]:
-    """One optimiser step at learning rate ``lr``: (the losses, their sum)."""
+               step: int, loss_weights: dict[str, float] | None = None) -> tuple[dict[str, float], float]:
+    """One optimiser step at learning rate ``lr``: (the losses, their weighted sum). ``loss_weights``:
+    a factor per loss name (others 1); the losses returned are unweighted, as the network gives them."""
     for gparam in opt.param_groups:
         gparam["lr"] = lr
     images = images.to(device)
     targets = [{k: v.to(device) for k, v in t.items()} for t in targets]
     losses = model(images, targets)
-    loss = sum(losses.values())
+    weights = loss_weights or {}
+    loss = sum(v * weights.get(k, 1.0) for k, v in losses.items())
     if not torch.isfinite(loss):
         raise FloatingPointError(f"non-finite loss at step {step}: {losses}")
     opt.zero_grad(set_to_none=True)
@@ -546,13 +551,14 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
                                  net.save_checkpoint)
 
     periodic = PeriodicCheckpoint(opts.ckpt_minutes, save)
+    loss_weights = {"loss_box_reg": opts.box_loss_weight}
     model.train()
     done = sched.finished(step, elapsed0)
     while not done:
         epoch, offset = divmod(step, data.steps_per_epoch)
         for images, targets in epoch_loader(data, opts, epoch, offset):
             lr = sched.lr(step, clock.elapsed())
-            losses, loss = train_step(model, opt, images, targets, lr, device, step)
+            losses, loss = train_step(model, opt, images, targets, lr, device, step, loss_weights)
             step += 1
             log.add(losses, loss, images.shape[0])
             if step % opts.log_every == 0:

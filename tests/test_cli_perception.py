@@ -151,6 +151,7 @@ def test_train_init_refusals_write_nothing(capsys, toy, weights, tmp_path):
         (["--init", str(weights), "--resume"], "--init starts a new run"),
         (["--init", str(weights), "--input-mode", "rgb"], "the --init weights"),
         (["--init", str(weights), "--model", "ggcnn"], "--init: an option of our detector"),
+        (["--box-loss-weight", "2", "--model", "grconvnet"], "--box-loss-weight: an option of our detector"),
         (["--mix-data", str(tmp_path / "nothing")], "nothing"),
     ]
     for extra, needle in cases:

@@ -167,6 +167,28 @@ def test_paper_preset_builds_runs_and_trains_one_step():
     assert set(out[0]) == {"boxes", "labels", "scores"}
 
 
+def test_the_box_loss_weight_scales_the_box_loss_in_the_sum_only():
+    from perception.train import train_step
+
+    cfg = get_config("default", input_size=128)
+    x = torch.randint(0, 255, (1, 3, 128, 128), dtype=torch.uint8)
+    tgt = [{"boxes": torch.tensor([[30.0, 50.0, 90.0, 70.0]]), "labels": torch.tensor([4])}]
+
+    def step(weight: float) -> tuple[dict, float]:
+        torch.manual_seed(0)
+        model = build_model(cfg).train()
+        opt = torch.optim.SGD(model.parameters(), lr=0.0)
+        torch.manual_seed(1)                                      # the same proposals are sampled
+        return train_step(model, opt, x, tgt, 0.0, torch.device("cpu"), 0, {"loss_box_reg": weight})
+
+    plain, plain_sum = step(1.0)
+    heavy, heavy_sum = step(3.0)
+    assert heavy == plain                                         # reported as the network gives them
+    assert plain["loss_box_reg"] > 0                              # the ground truth is a proposal
+    assert plain_sum == pytest.approx(sum(plain.values()))
+    assert heavy_sum == pytest.approx(sum(plain.values()) + 2.0 * plain["loss_box_reg"])
+
+
 def test_rgb_and_rgbd_modes_run(toy):
     ds = open_dataset(toy, "ours", None, "all")
     s = ds[0]
@@ -180,12 +202,13 @@ def test_train_cli_checkpoints_and_resumes(toy, tmp_path):
     out = tmp_path / "run"
     common = ["--data", str(toy), "--out", str(out), "--split", "image", "--input-size", "128",
               "--batch-size", "2", "--workers", "0", "--log-every", "1", "--no-eval"]
-    assert train_main(common + ["--epochs", "1"]) == 0
+    assert train_main(common + ["--epochs", "1", "--box-loss-weight", "2"]) == 0
     first = torch.load(out / "last.pt", weights_only=True)        # plain tensors/containers only
     assert first["step"] == 2 and (out / "model.pt").is_file()
     assert train_main(common + ["--epochs", "2", "--resume"]) == 0
     second = torch.load(out / "last.pt", weights_only=True)
     assert second["step"] == 4
+    assert second["args"]["box_loss_weight"] == 2.0              # the resumed run keeps its loss
     rows = (out / "log.csv").read_text().strip().splitlines()
     assert rows[0].startswith("step,") and len(rows) == 5       # header + 4 steps, appended on resume
     det = Detector.from_pretrained(out / "model.pt", preset="default")

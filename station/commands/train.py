@@ -87,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--mix-data's layout (default ours)")
     p.add_argument("--mix-fraction", type=float_in(0.01, 0.99), default=0.5,
                    help="share of each epoch's samples from --mix-data (default 0.5)")
+    p.add_argument("--box-loss-weight", type=float_in(1e-6), default=1.0,
+                   help="weight of the second stage's box-regression loss in the sum (default 1; "
+                        "--resume keeps the run's)")
     return p
 
 
@@ -120,9 +123,9 @@ def main(argv: list[str]) -> int:
                 mode = args.input_mode or get_config(args.preset).input_mode
         if args.lr is None:
             args.lr = DEFAULT_LR[args.model]
-        if args.model != "detector" and (args.init or args.mix_data):
-            raise UsageError(f"--{'init' if args.init else 'mix-data'}: an option of our detector, "
-                             f"not of --model {args.model}")
+        if args.model != "detector" and (args.init or args.mix_data or args.box_loss_weight != 1.0):
+            option = "init" if args.init else "mix-data" if args.mix_data else "box-loss-weight"
+            raise UsageError(f"--{option}: an option of our detector, not of --model {args.model}")
         if args.mix_data and args.mix_format == "cornell-aug" and mode != "rgb":
             raise UsageError(f"--mix-format cornell-aug: those images have no depth, so the {mode!r} input "
                              "cannot be made: pass --input-mode rgb")
