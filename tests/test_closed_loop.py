@@ -200,10 +200,10 @@ def test_clear_one_object_into_the_bin():
     json.dumps(res.to_dict())
 
 
-@pytest.mark.parametrize("yaw_deg", [0, 45, 90, 135, -45])
-def test_the_carry_to_the_bin_turns_the_object_with_the_base_not_the_wrist(yaw_deg):
-    """Above the bin the gripper keeps the lift's closing axis, turned by the base's swing, so the
-    wrist barely turns; a fixed bin orientation spun it by up to 207 degrees with the object held."""
+def _fsm_holding(yaw_deg: float, hang_m: float = 0.02):
+    """A clearing FSM and the plan of a pick holding an object: lifted at the workspace centre,
+    closing axis at ``yaw_deg``, the object ``hang_m`` below the grasp frame; and the lift's arm
+    configuration."""
     from types import SimpleNamespace
 
     from planning.backprojection import top_down_rotation
@@ -220,15 +220,50 @@ def test_the_carry_to_the_bin_turns_the_object_with_the_base_not_the_wrist(yaw_d
     X_WG_lift[:3, :3] = top_down_rotation(np.array([math.cos(yaw), math.sin(yaw), 0.0]))
     X_WG_lift[:3, 3] = [0.55, 0.0, 0.28]
     X_WG_grasp = X_WG_lift.copy()
-    X_WG_grasp[2, 3] = 0.02 + 0.002 * yaw_deg / 45          # the object hangs this far below G
-    q_lift = planner.arm.ik(X_WG_lift, home)
-    q_bin = fsm._bin_q(q_lift, SimpleNamespace(X_WG_lift=X_WG_lift, X_WG_grasp=X_WG_grasp))
+    X_WG_grasp[2, 3] = hang_m
+    return fsm, SimpleNamespace(X_WG_lift=X_WG_lift, X_WG_grasp=X_WG_grasp), planner.arm.ik(X_WG_lift, home)
+
+
+@pytest.mark.parametrize("yaw_deg", [0, 45, 90, 135, -45])
+def test_the_carry_to_the_bin_turns_the_object_with_the_base_not_the_wrist(yaw_deg):
+    """Above the bin the gripper keeps the lift's closing axis, turned by the base's swing, so the
+    wrist barely turns; a fixed bin orientation spun it by up to 207 degrees with the object held."""
+    from station.sim.bin import BinSpec
+
+    fsm, plan, q_lift = _fsm_holding(yaw_deg, hang_m=0.02 + 0.002 * yaw_deg / 45)
+    q_bin = fsm._bin_q(q_lift, plan)
     assert abs(math.degrees(q_bin[6] - q_lift[6])) < 30.0
-    X_WG_bin = planner.arm.fk(q_bin)
+    X_WG_bin = fsm.planner.arm.fk(q_bin)
     b = BinSpec()
-    release_z = b.wall_height_m + b.release_gap_m + X_WG_grasp[2, 3]   # its bottom 8 cm above the rim
+    release_z = b.wall_height_m + b.release_gap_m + plan.X_WG_grasp[2, 3]   # its bottom 8 cm above the rim
     assert np.all(np.abs(X_WG_bin.translation() - [*b.center_xy, release_z]) < 0.0101)  # IK's box
     assert X_WG_bin.rotation().matrix()[2, 2] < -0.98             # still pointing down
+
+
+@pytest.mark.parametrize("yaw_deg", [0, 90, -45])
+def test_the_carry_crosses_the_bin_wall_at_the_lift_height_and_lowers_inside(yaw_deg):
+    """A held object goes over the bin's wall as high as it was lifted, then down to the release:
+    one move straight to the release height crossed the wall 7 cm lower (13 cm above the rim), and
+    a screwdriver that hung 13 cm below the fingers caught the wall and fell beside the bin."""
+    from station.loop.pick_fsm import PickStatus
+    from station.sim.bin import BinSpec
+
+    fsm, plan, q_lift = _fsm_holding(yaw_deg)
+    q_over, q_bin = fsm._transfer_q(q_lift, plan)
+    move = fsm._move(PickStatus(q_end=tuple(q_lift), w_end=0.02), 0.0, "transfer", q_bin, 0.02,
+                     via=(q_over,))
+    b = BinSpec()
+    wall_y = b.center_xy[1] + b.inner_size_m[1] / 2 + b.wall_thickness_m     # the near wall's outside
+    path = [fsm.planner.arm.fk(move.iiwa_traj.value(s).ravel()).translation()
+            for s in np.linspace(0.0, move.t_end, 400)]
+    z_at_wall = next(p[2] for p in path if p[1] < wall_y)
+    assert z_at_wall > plan.X_WG_lift[2, 3] - 0.015                      # no lower than the lift
+    assert np.allclose(move.iiwa_traj.value(move.t_end).ravel(), q_bin)   # ends at the release
+    assert np.all(np.abs(path[-1] - [*b.center_xy, fsm._release_z(plan)]) < 0.0101)
+    # at rest over the bin before it lowers: the via point is a knot of the trajectory
+    t_over = move.iiwa_traj.get_segment_times()[1]
+    assert np.allclose(move.iiwa_traj.value(t_over).ravel(), q_over)
+    assert np.allclose(move.iiwa_traj.EvalDerivative(t_over, 1).ravel(), 0.0, atol=1e-9)
 
 
 def test_a_tall_object_is_released_higher_above_the_bin():

@@ -9,7 +9,8 @@ A periodic (``period_s``) unrestricted update runs the modes (``PickMode``)::
 index, then plans the first reachable candidate (planning.pick_planning.plan_pick, from the current
 arm command) and plays the ``PickPlan`` out as the ``iiwa.position`` / ``wsg.position`` commands.
 With ``place=True`` (clearing a table) it checks the gripper (fingers not closed = something held),
-moves above the bin in joint space (IK), opens, returns home and captures again; it ends
+carries it over the bin at the lift's height and lowers it there (joint space, IK), opens, returns
+home and captures again; it ends
 (``DoneReason``) when the source finds nothing, nothing is reachable, or a capture still shows
 grasps after ``max_picks`` picks. With ``place=False`` (a pick trial) it ends after the hold.
 Every pick is logged (``PickRecord``: timings, grasp, plan). All of it is the system's abstract
@@ -245,8 +246,9 @@ class PickStateMachine(LeafSystem):
             if not held and st.picks[-1].grasp is not None:
                 st = replace(st, failed=st.failed + (st.picks[-1].grasp,))
             if held and self.bin is not None:
-                q_bin = self._bin_q(st.q_end, st.picks[-1].plan)
-                return self._move(st, t, PickMode.TRANSFER, q_bin, st.w_end, p.transfer_speed_fraction)
+                q_over, q_bin = self._transfer_q(st.q_end, st.picks[-1].plan)
+                return self._move(st, t, PickMode.TRANSFER, q_bin, st.w_end, p.transfer_speed_fraction,
+                                  via=(q_over,))
             # nothing held: open and go home, then look again
             return self._move(st, t, PickMode.RETURN, self.home_q, self.home_opening)
         if mode == PickMode.TRANSFER:
@@ -305,14 +307,27 @@ class PickStateMachine(LeafSystem):
         return [g for g, f in zip(ordered, flags) if not f] + [g for g, f in zip(ordered, flags) if f]
 
     # ---- motions ---------------------------------------------------------------------------------
-    def _bin_q(self, q_seed, plan) -> np.ndarray:
-        """Arm configuration with the grasp frame above the bin, pointing down, its closing axis
-        the lift's turned with the base (``_carry_axis``), low enough that the object falls only
-        ``BinSpec.release_gap_m`` past the rim (``plan``: the pick that is holding it)."""
-        hang_m = plan.X_WG_grasp[2, 3] - self.params.table_z
+    def _transfer_q(self, q_lift, plan) -> tuple[np.ndarray, np.ndarray]:
+        """The carry's two stops: over the bin at the lift's height, then down to the release.
+
+        One joint-space move straight to the release height lowered the object on the way: a
+        screwdriver that had pivoted in the fingers hung 13 cm below them, caught the bin's near
+        wall and fell beside the bin, out of the camera's view (seed 20)."""
+        over_z = max(float(plan.X_WG_lift[2, 3]), self._release_z(plan))
+        return self._bin_q(q_lift, plan, over_z), self._bin_q(q_lift, plan)
+
+    def _release_z(self, plan) -> float:
+        """Grasp-frame height above the bin at which the held object falls only
+        ``BinSpec.release_gap_m`` past the rim: it hangs its grasp height below the frame."""
+        return self.bin.release_height_m(plan.X_WG_grasp[2, 3] - self.params.table_z)
+
+    def _bin_q(self, q_seed, plan, z_m: float | None = None) -> np.ndarray:
+        """Arm configuration with the grasp frame above the bin at height ``z_m`` (default the
+        release height), pointing down, its closing axis the lift's turned with the base
+        (``_carry_axis``; ``plan``: the pick that is holding the object)."""
         X = np.eye(4)
         X[:3, :3] = top_down_rotation(self._carry_axis(plan))
-        X[:3, 3] = [*self.bin.center_xy, self.bin.release_height_m(hang_m)]
+        X[:3, 3] = [*self.bin.center_xy, self._release_z(plan) if z_m is None else z_m]
         q = self.planner.arm.ik(X, q_seed, position_tol=0.01, rotation_tol=math.radians(10))
         if q is None:
             q = self.planner.arm.ik(X, None, position_tol=0.02, rotation_tol=math.radians(20))
@@ -331,17 +346,23 @@ class PickStateMachine(LeafSystem):
         return RotationMatrix.MakeZRotation(turn).matrix() @ plan.X_WG_lift[:3, 0]
 
     def _move(self, st: PickStatus, t: float, mode: str, q1, w1: float,
-              speed_fraction: float | None = None) -> PickStatus:
+              speed_fraction: float | None = None, via: tuple = ()) -> PickStatus:
+        """A joint-space move to ``q1``, at rest at each of ``via`` on the way (one cubic per
+        segment); the fingers go to ``w1`` in the first 0.3 s."""
         p = self.params
-        q0 = np.asarray(st.q_end, float)
-        q1 = np.asarray(q1, float)
+        qs = [np.asarray(q, float) for q in (st.q_end, *via, q1)]
         vmax = self.planner.arm.v_max * (p.move_speed_fraction if speed_fraction is None else speed_fraction)
-        T = max(float(np.max(1.5 * np.abs(q1 - q0) / vmax)), p.min_move_s)  # cubic peak = 1.5 x mean
-        traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
-            [t, t + T], np.column_stack([q0, q1]), np.zeros(7), np.zeros(7))
-        w0 = st.w_end
-        wtraj = PiecewisePolynomial.FirstOrderHold([t, t + min(0.3, T)], np.array([[w0, w1]]))
-        return replace(st, mode=mode, t_mode=t, iiwa_traj=traj, wsg_traj=wtraj, q_end=tuple(q1),
+        times = [t]
+        for q0, q in zip(qs, qs[1:]):     # a cubic's peak speed is 1.5 x its mean
+            times.append(times[-1] + max(float(np.max(1.5 * np.abs(q - q0) / vmax)), p.min_move_s))
+        if len(qs) == 2:
+            traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+                times, np.column_stack(qs), np.zeros(7), np.zeros(7))
+        else:
+            traj = PiecewisePolynomial.CubicHermite(times, np.column_stack(qs), np.zeros((7, len(qs))))
+        T = times[-1] - t
+        wtraj = PiecewisePolynomial.FirstOrderHold([t, t + min(0.3, T)], np.array([[st.w_end, w1]]))
+        return replace(st, mode=mode, t_mode=t, iiwa_traj=traj, wsg_traj=wtraj, q_end=tuple(qs[-1]),
                        w_end=float(w1), t_end=t + T)
 
     def _hold(self, st: PickStatus, t: float, mode: str, duration: float, w1: float) -> PickStatus:
