@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import statistics
 from contextlib import contextmanager
 from pathlib import Path
@@ -44,6 +45,33 @@ def write_text(path: str | Path, text: str) -> None:
     """Write a text file atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+# the packages whose arithmetic a trial's outcome depends on
+ENVIRONMENT_PACKAGES = ("drake", "torch", "torchvision", "onnxruntime", "numpy", "scipy",
+                        "opencv-python-headless")
+
+
+def run_environment() -> dict:
+    """The machine and package versions a measurement ran on. Simulated picks are chaotic in the
+    last bit: the same seeds gave 90 % physical on one CPU and 94 % on another (README), so a
+    result file says where it came from."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    def installed(name: str) -> str | None:
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return None
+
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return {"python": platform.python_version(), "platform": platform.platform(), "cpu": cpu,
+            "cpu_count": os.cpu_count(), "packages": {n: installed(n) for n in ENVIRONMENT_PACKAGES}}
 
 
 def write_json(path: str | Path, payload: dict, compact: bool = False) -> None:

@@ -125,8 +125,12 @@ def test_pick_weights_option_reaches_the_detector(tmp_path, monkeypatch):
                      "--trials", "1", "--policy", "top1", "--workers", "1", "--json", str(out)])
     assert code == 0
     assert loaded == [str(mine)]
-    trials = json.loads(out.read_text())["trials"]
+    written = json.loads(out.read_text())
+    trials = written["trials"]
     assert len(trials) == 1 and trials[0]["source"] == "detector"
+    # where it ran: outcomes change with the CPU and the packages' arithmetic
+    env = written["environment"]
+    assert env["packages"]["drake"] and env["packages"]["torch"] and env["cpu_count"] >= 1
 
 
 def test_only_a_source_that_reads_negatives_pays_for_their_planner_pose_check(stapler_env, monkeypatch):
