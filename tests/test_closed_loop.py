@@ -231,7 +231,7 @@ def test_the_carry_to_the_bin_turns_the_object_with_the_base_not_the_wrist(yaw_d
     from station.sim.bin import BinSpec
 
     fsm, plan, q_lift = _fsm_holding(yaw_deg, hang_m=0.02 + 0.002 * yaw_deg / 45)
-    q_bin = fsm._bin_q(q_lift, plan)
+    q_bin = fsm._transfer_q(q_lift, plan)[1]
     assert abs(math.degrees(q_bin[6] - q_lift[6])) < 30.0
     X_WG_bin = fsm.planner.arm.fk(q_bin)
     b = BinSpec()

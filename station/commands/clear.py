@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 
 import station.loop.sources  # noqa: F401  (registers the station's grasp sources)
-from perception.reporting import run_environment, write_json
+from perception.reporting import write_json
 from planning.grasp_source import source_names
 from station.commands import common
 from station.commands.pick import sources_weights
@@ -82,8 +82,7 @@ def _run(args) -> int:
     if args.record:
         print(f"recording: {save_recording(env.station, args.record)}")
     if args.json:
-        write_json(args.json, {"command": "clear", "args": vars(args), "environment": run_environment(),
-                               "result": res.to_dict()})
+        write_json(args.json, {**common.result_header("clear", args), "result": res.to_dict()})
         print(f"wrote {args.json}")
     return 0 if res.stop_reason != "error" else 1
 
@@ -104,6 +103,6 @@ def _run_jobs(args, cfg, objects, source_options) -> int:
     if args.json:
         body = ({"result": results[0].to_dict()} if args.seeds is None else
                 {"results": [r.to_dict() for r in results], "total": clear_total(results)})
-        write_json(args.json, {"command": "clear", "args": vars(args), "environment": run_environment(), **body})
+        write_json(args.json, {**common.result_header("clear", args), **body})
         print(f"wrote {args.json}")
     return 0 if all(r.stop_reason != "error" for r in results) else 1

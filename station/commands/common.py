@@ -59,6 +59,14 @@ non_negative_int = int_in(0)
 
 
 # ---------------------------------------------------------------------- shared options
+def result_header(command: str, args: argparse.Namespace) -> dict:
+    """The head of a station command's ``--json`` result: the command, its arguments and the
+    machine it ran on (perception.reporting.run_environment: simulated outcomes change with it)."""
+    from perception.reporting import run_environment
+
+    return {"command": command, "args": vars(args), "environment": run_environment()}
+
+
 def add_seed(p: argparse.ArgumentParser, default: int = 0) -> None:
     p.add_argument("--seed", type=non_negative_int, default=default, help=f"random seed (default {default})")
 

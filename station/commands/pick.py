@@ -6,7 +6,7 @@ import argparse
 import time
 
 import station.loop.sources  # noqa: F401  (registers the station's grasp sources)
-from perception.reporting import print_table, run_environment, write_json
+from perception.reporting import print_table, write_json
 from planning.grasp_source import source_names
 from station.commands import common
 from station.loop.sources import PEER_SOURCES, peer_weights
@@ -108,7 +108,7 @@ def _run(args) -> int:
     print(f"\n{len(results)} trials in {time.perf_counter() - t0:.1f} s with "
           f"{f'Ray ({ray})' if ray else f'{workers} worker(s)'}")
     if args.json:
-        write_json(args.json, {"command": "pick", "args": vars(args), "environment": run_environment(),
+        write_json(args.json, {**common.result_header("pick", args),
                                "summary": summaries[sources[0]], "summaries": summaries,
                                **({"comparison": {"table": source_comparison(results),
                                                   "pairs": source_pairs(results)}}

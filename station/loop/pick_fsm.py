@@ -313,21 +313,22 @@ class PickStateMachine(LeafSystem):
         One joint-space move straight to the release height lowered the object on the way: a
         screwdriver that had pivoted in the fingers hung 13 cm below them, caught the bin's near
         wall and fell beside the bin, out of the camera's view (seed 20)."""
-        over_z = max(float(plan.X_WG_lift[2, 3]), self._release_z(plan))
-        return self._bin_q(q_lift, plan, over_z), self._bin_q(q_lift, plan)
+        release_z = self._release_z(plan)
+        over_z = max(float(plan.X_WG_lift[2, 3]), release_z)
+        return self._bin_q(q_lift, plan, over_z), self._bin_q(q_lift, plan, release_z)
 
     def _release_z(self, plan) -> float:
         """Grasp-frame height above the bin at which the held object falls only
         ``BinSpec.release_gap_m`` past the rim: it hangs its grasp height below the frame."""
         return self.bin.release_height_m(plan.X_WG_grasp[2, 3] - self.params.table_z)
 
-    def _bin_q(self, q_seed, plan, z_m: float | None = None) -> np.ndarray:
-        """Arm configuration with the grasp frame above the bin at height ``z_m`` (default the
-        release height), pointing down, its closing axis the lift's turned with the base
-        (``_carry_axis``; ``plan``: the pick that is holding the object)."""
+    def _bin_q(self, q_seed, plan, z_m: float) -> np.ndarray:
+        """Arm configuration with the grasp frame above the bin at height ``z_m``, pointing down,
+        its closing axis the lift's turned with the base (``_carry_axis``; ``plan``: the pick that
+        is holding the object)."""
         X = np.eye(4)
         X[:3, :3] = top_down_rotation(self._carry_axis(plan))
-        X[:3, 3] = [*self.bin.center_xy, self._release_z(plan) if z_m is None else z_m]
+        X[:3, 3] = [*self.bin.center_xy, z_m]
         q = self.planner.arm.ik(X, q_seed, position_tol=0.01, rotation_tol=math.radians(10))
         if q is None:
             q = self.planner.arm.ik(X, None, position_tol=0.02, rotation_tol=math.radians(20))
@@ -355,7 +356,7 @@ class PickStateMachine(LeafSystem):
         times = [t]
         for q0, q in zip(qs, qs[1:]):     # a cubic's peak speed is 1.5 x its mean
             times.append(times[-1] + max(float(np.max(1.5 * np.abs(q - q0) / vmax)), p.min_move_s))
-        if len(qs) == 2:
+        if len(qs) == 2:     # the single moves as they were (clearing outcomes turn on last bits)
             traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
                 times, np.column_stack(qs), np.zeros(7), np.zeros(7))
         else:
