@@ -14,8 +14,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from planning.backprojection import BackprojectionParams
+from planning.gripper import WSG50
+from planning.motion import MotionParams
+from station.objects import household_object
 from station.sim.builder import BoxSpec, build_station, fix_default_inputs
-from station.sim.config import StationConfig
+from station.sim.config import TABLE_Z, StationConfig
 from station.sim.placement import capture, new_scene, sample_placement, set_object_poses
 
 
@@ -25,14 +29,13 @@ def _boxes(n=3, seed=0):
                     rgba=(*rng.uniform(0, 1, 3), 1.0)) for i in range(n)]
 
 
-def _ik(station, plant_context, p_WG, q_guess):
+def _ik(station, plant_context, p_WG, q_guess, R_WG=RotationMatrix(RollPitchYaw(np.pi, 0, 0))):
     plant = station.plant
     ik = InverseKinematics(plant, plant_context, with_joint_limits=True)
     G = station.grasp_frame()
     ik.AddPositionConstraint(G, np.zeros(3), plant.world_frame(), np.asarray(p_WG) - 1e-4,
                              np.asarray(p_WG) + 1e-4)
-    ik.AddOrientationConstraint(G, RotationMatrix(), plant.world_frame(),
-                                RotationMatrix(RollPitchYaw(np.pi, 0, 0)), 1e-3)
+    ik.AddOrientationConstraint(G, RotationMatrix(), plant.world_frame(), R_WG, 1e-3)
     q_full = plant.GetPositions(plant_context).copy()
     iq = plant.GetJointByName("iiwa_joint_1", station.iiwa).position_start()
     q_full[iq:iq + 7] = q_guess
@@ -135,6 +138,55 @@ def test_gripper_closes_and_holds_box_while_lifting(contact_model):
     assert opening == pytest.approx(0.04, abs=0.003)  # fingers rest on the 4 cm faces
     # the box did not slip in the hand
     assert np.linalg.norm(X_WG.inverse().multiply(X_WO).translation()[:2]) < 0.005
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 75.0])
+def test_a_flat_rim_squeezed_at_the_finger_tips_stays_in_the_hand(yaw_deg):
+    """The household glasses lie flat (rims 7 mm tall); a grasp across one lens, the finger tips
+    3 mm above the table as the planner places them, holds only the rims' top 4 mm, and the weight
+    hangs 33 mm off the closing axis. With three stud rows (the lowest 4 mm from the tip, on the
+    rim's top edge) the glasses turned in the hand or fell out (75 deg); the pad's rows at 1, 3
+    and 5 mm keep them across the rim (fingers still ~36 mm apart) all the way up."""
+    spec = household_object("glasses")
+    st = build_station(StationConfig(), objects=[spec])
+    plant = st.plant
+    lo, hi = spec.visual_mesh.bounds
+    centre = 0.5 * (lo + hi)
+    X_WO = RigidTransform(RollPitchYaw(0, 0, np.radians(yaw_deg)), [0.55, 0.0, -lo[2]])
+    p_G = X_WO.multiply(np.array([centre[0] + 0.033, centre[1], 0.0]))     # a lens centre
+    p_G[2] = TABLE_Z + WSG50.tip_depth_m + BackprojectionParams().tip_clearance_m
+    # closing axis along the glasses' y: across the lens's 40 mm, approach straight down
+    R_WG = RotationMatrix(RollPitchYaw(np.pi, 0, 0)) @ RotationMatrix.MakeZRotation(
+        -np.radians(yaw_deg) - np.pi / 2)
+    ik_ctx = plant.CreateDefaultContext()
+    q_home = np.asarray(st.config.robot.iiwa_home_q)
+    q_pre = _ik(st, ik_ctx, p_G + [0, 0, 0.15], q_home, R_WG)
+    q_grasp = _ik(st, ik_ctx, p_G, q_pre, R_WG)
+    q_lift = _ik(st, ik_ctx, p_G + [0, 0, 0.20], q_grasp, R_WG)
+    times = [0.0, 1.5, 2.5, 3.3, 5.0, 6.0]
+    qs = np.column_stack([q_home, q_pre, q_grasp, q_grasp, q_lift, q_lift])
+    builder = DiagramBuilder()
+    station = builder.AddSystem(st.diagram)
+    arm = builder.AddSystem(TrajectorySource(PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+        times, qs, np.zeros(7), np.zeros(7))))
+    grip = MotionParams().grip_width_m                       # the planner's closing command
+    wsg = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
+        [0.0, 2.6, 6.0], np.array([[0.07, grip, grip]]))))
+    builder.Connect(arm.get_output_port(), station.GetInputPort("iiwa.position"))
+    builder.Connect(wsg.get_output_port(), station.GetInputPort("wsg.position"))
+    diagram = builder.Build()
+    ctx = diagram.CreateDefaultContext()
+    sctx = diagram.GetMutableSubsystemContext(station, ctx)
+    station.GetInputPort("wsg.force_limit").FixValue(sctx, [st.config.robot.wsg_force_limit_n])
+    set_object_poses(st, sctx, {spec.object_id: X_WO.GetAsMatrix4()})
+    sim = Simulator(diagram, ctx)
+    sim.Initialize()
+    sim.AdvanceTo(6.0)
+    X_WO_end = plant.EvalBodyPoseInWorld(st.plant_context(sctx), st.objects[0].body)
+    lift = X_WO_end.translation()[2] - X_WO.translation()[2]
+    opening = station.GetOutputPort("wsg.state").Eval(sctx)[0]
+    assert lift > 0.19, f"glasses lifted {lift:.3f} m, expected 0.20"
+    assert opening > 0.03, f"fingers {1000 * opening:.1f} mm apart: the glasses turned in the hand"
 
 
 def test_depth_matches_known_geometry():
