@@ -144,9 +144,10 @@ def test_gripper_closes_and_holds_box_while_lifting(contact_model):
 def test_a_flat_rim_squeezed_at_the_finger_tips_stays_in_the_hand(yaw_deg):
     """The household glasses lie flat (rims 7 mm tall); a grasp across one lens, the finger tips
     3 mm above the table as the planner places them, holds only the rims' top 4 mm, and the weight
-    hangs 33 mm off the closing axis. With three stud rows (the lowest 4 mm from the tip, on the
-    rim's top edge) the glasses turned in the hand or fell out (75 deg); the pad's rows at 1, 3
-    and 5 mm keep them across the rim (fingers still ~36 mm apart) all the way up."""
+    hangs 33 mm off the closing axis. With three stud rows (the lowest 4 mm from the tip, at the
+    rim's top edge) the rim slid in under the pad's tip: the glasses turned in the hand or fell
+    out (75 deg); the pad's rows at 1, 3 and 5 mm keep them across the rim (fingers still ~36 mm
+    apart) all the way up."""
     spec = household_object("glasses")
     st = build_station(StationConfig(), objects=[spec])
     plant = st.plant
