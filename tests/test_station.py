@@ -94,6 +94,25 @@ def test_arm_reaches_commanded_joint_positions(robot_station):
     assert np.abs(state[7:]).max() < 0.02
 
 
+def _play(st, arm_traj, wsg_traj, X_WO_by_id: dict, force_limit_n: float):
+    """The station driven by an arm and a gripper trajectory, objects placed: (simulator, the
+    station system, its context), initialised at t = 0."""
+    builder = DiagramBuilder()
+    station = builder.AddSystem(st.diagram)
+    arm_src = builder.AddSystem(TrajectorySource(arm_traj))
+    wsg_src = builder.AddSystem(TrajectorySource(wsg_traj))
+    builder.Connect(arm_src.get_output_port(), station.GetInputPort("iiwa.position"))
+    builder.Connect(wsg_src.get_output_port(), station.GetInputPort("wsg.position"))
+    diagram = builder.Build()
+    ctx = diagram.CreateDefaultContext()
+    sctx = diagram.GetMutableSubsystemContext(station, ctx)
+    station.GetInputPort("wsg.force_limit").FixValue(sctx, [force_limit_n])
+    set_object_poses(st, sctx, X_WO_by_id)
+    sim = Simulator(diagram, ctx)
+    sim.Initialize()
+    return sim, station, sctx
+
+
 @pytest.mark.parametrize("contact_model", ["point", pytest.param("hydroelastic_with_fallback",
                                                                   marks=pytest.mark.slow)])
 def test_gripper_closes_and_holds_box_while_lifting(contact_model):
@@ -109,24 +128,10 @@ def test_gripper_closes_and_holds_box_while_lifting(contact_model):
 
     times = [0.0, 1.5, 2.5, 3.3, 5.0, 6.0]
     qs = np.column_stack([q_home, q_pre, q_grasp, q_grasp, q_lift, q_lift])
-    widths = np.array([[0.1, 0.1, 0.1, 0.0, 0.0, 0.0]])
     # close from t = 2.6 s: zero-order hold keeps the wsg open until then
-    wsg_times = [0.0, 2.6, 6.0]
-    wsg = np.array([[0.1, 0.0, 0.0]])
-
-    builder = DiagramBuilder()
-    station = builder.AddSystem(st.diagram)
-    arm_src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, qs)))
-    wsg_src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(wsg_times, wsg)))
-    builder.Connect(arm_src.get_output_port(), station.GetInputPort("iiwa.position"))
-    builder.Connect(wsg_src.get_output_port(), station.GetInputPort("wsg.position"))
-    diagram = builder.Build()
-    ctx = diagram.CreateDefaultContext()
-    sctx = diagram.GetMutableSubsystemContext(station, ctx)
-    station.GetInputPort("wsg.force_limit").FixValue(sctx, [40.0])
-    set_object_poses(st, sctx, {1: RigidTransform(p_box + [0, 0, 0.001]).GetAsMatrix4()})
-    sim = Simulator(diagram, ctx)
-    sim.Initialize()
+    wsg = PiecewisePolynomial.ZeroOrderHold([0.0, 2.6, 6.0], np.array([[0.1, 0.0, 0.0]]))
+    sim, station, sctx = _play(st, PiecewisePolynomial.FirstOrderHold(times, qs), wsg,
+                               {1: RigidTransform(p_box + [0, 0, 0.001]).GetAsMatrix4()}, 40.0)
     sim.AdvanceTo(2.5)
     z0 = plant.EvalBodyPoseInWorld(st.plant_context(sctx), box.body).translation()[2]
     sim.AdvanceTo(6.0)
@@ -166,22 +171,11 @@ def test_a_flat_rim_squeezed_at_the_finger_tips_stays_in_the_hand(yaw_deg):
     q_lift = _ik(st, ik_ctx, p_G + [0, 0, 0.20], q_grasp, R_WG)
     times = [0.0, 1.5, 2.5, 3.3, 5.0, 6.0]
     qs = np.column_stack([q_home, q_pre, q_grasp, q_grasp, q_lift, q_lift])
-    builder = DiagramBuilder()
-    station = builder.AddSystem(st.diagram)
-    arm = builder.AddSystem(TrajectorySource(PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
-        times, qs, np.zeros(7), np.zeros(7))))
+    arm = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(times, qs, np.zeros(7), np.zeros(7))
     grip = MotionParams().grip_width_m                       # the planner's closing command
-    wsg = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
-        [0.0, 2.6, 6.0], np.array([[0.07, grip, grip]]))))
-    builder.Connect(arm.get_output_port(), station.GetInputPort("iiwa.position"))
-    builder.Connect(wsg.get_output_port(), station.GetInputPort("wsg.position"))
-    diagram = builder.Build()
-    ctx = diagram.CreateDefaultContext()
-    sctx = diagram.GetMutableSubsystemContext(station, ctx)
-    station.GetInputPort("wsg.force_limit").FixValue(sctx, [st.config.robot.wsg_force_limit_n])
-    set_object_poses(st, sctx, {spec.object_id: X_WO.GetAsMatrix4()})
-    sim = Simulator(diagram, ctx)
-    sim.Initialize()
+    wsg = PiecewisePolynomial.ZeroOrderHold([0.0, 2.6, 6.0], np.array([[0.07, grip, grip]]))
+    sim, station, sctx = _play(st, arm, wsg, {spec.object_id: X_WO.GetAsMatrix4()},
+                               st.config.robot.wsg_force_limit_n)
     sim.AdvanceTo(6.0)
     X_WO_end = plant.EvalBodyPoseInWorld(st.plant_context(sctx), st.objects[0].body)
     lift = X_WO_end.translation()[2] - X_WO.translation()[2]
