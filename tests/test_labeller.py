@@ -240,3 +240,43 @@ def test_collision_negatives_also_fail_opened_to_the_full_extent():
             assert reason not in (LabelReason.OK, LabelReason.MARGINAL)
             checked += 1
     assert checked >= 20
+
+
+def _rotated_about(g, c_px, deg):
+    """``g`` turned by ``deg`` about the image point ``c_px`` (a top-down camera: a turn of the
+    scene about the vertical through it)."""
+    from perception.grasp import Grasp
+
+    a = math.radians(deg)
+    d = np.subtract(g.center_px, c_px)
+    rc = (c_px[0] + math.cos(a) * d[0] - math.sin(a) * d[1], c_px[1] + math.sin(a) * d[0] + math.cos(a) * d[1])
+    return Grasp(rc, g.angle_deg + deg, g.opening_px, g.jaw_px, 1.0)
+
+
+def test_a_rim_grasp_between_sparse_labels_matches_a_positive_at_full_resolution():
+    """The household bowl keeps 16-23 positives round its rim, so a rim grasp between two of them
+    matches none (the pick judge's "not detected" that lifted). The labeller at full resolution
+    has a positive there; the same grasp turned across the rim, or moved into the bowl, has none."""
+    from perception.grasp import Grasp, matches_any
+    from station.labels.matching import matching_positive
+    from station.objects import household_object
+
+    spec = household_object("bowl")
+    X = np.eye(4)
+    X[:3, 3] = [0.0, 0.0, -spec.visual_mesh.bounds[0, 2]]
+    params = LabellerParams.for_positives()
+    positives = label_objects([(spec, X)], INTR, _camera(), rng=np.random.default_rng(3),
+                              params=params).objects[0].positives
+    c_px = tuple(INTR.project(np.array([[0.0, 0.0, CAM_H]]))[0])   # the bowl's axis in the image
+    between = next(q for g in positives for deg in range(4, 360, 4)
+                   if not matches_any(q := _rotated_about(g, c_px, deg), positives))
+
+    def match(g):
+        return matching_positive([(spec, X)], spec.object_id, g, INTR, _camera(), WSG50, seed=3,
+                                 params=params)
+
+    found = match(between)
+    assert found is not None and is_correct(between, found) and found.object_id == spec.object_id
+    assert match(Grasp(between.center_px, between.angle_deg + 90, between.opening_px,
+                       between.jaw_px)) is None
+    assert match(Grasp(c_px, between.angle_deg, between.opening_px, between.jaw_px)) is None

@@ -211,16 +211,27 @@ class AntipodalScene:
         return float(P[m, 0].min()), float(P[m, 0].max())
 
     # -- proposals -----------------------------------------------------------------------------
-    def propose(self, k: int, rng: np.random.Generator):
-        """Antipodal proposals for object ``k``: (X_WG, pre_open, ray width) tuples."""
-        p, g = self.params, self.gripper
+    def eligible(self, k: int) -> np.ndarray:
+        """Indices of object k's samples that may start a proposal: normals near-horizontal."""
         idx = np.flatnonzero(self.owner == k)
-        n = self.normals[idx]
-        ok = np.abs(n[:, 2]) < math.sin(math.radians(p.max_normal_tilt_deg))
-        idx = idx[ok]
-        if len(idx) == 0:
+        tilt_ok = np.abs(self.normals[idx, 2]) < math.sin(math.radians(self.params.max_normal_tilt_deg))
+        return idx[tilt_ok]
+
+    def propose(self, k: int, rng: np.random.Generator, samples: np.ndarray | None = None):
+        """Antipodal proposals for object ``k``: (X_WG, pre_open, ray width) tuples.
+
+        From ``proposals_per_object`` of its ``eligible`` samples drawn with ``rng``, or from the
+        given ``samples`` (indices into the scene's points)."""
+        p, g = self.params, self.gripper
+        idx = self.eligible(k)
+        if samples is not None:
+            pick = np.asarray(samples, dtype=int)
+        elif len(idx):
+            pick = rng.choice(idx, size=min(p.proposals_per_object, len(idx)), replace=False)
+        else:
+            pick = idx
+        if len(pick) == 0:
             return []
-        pick = rng.choice(idx, size=min(p.proposals_per_object, len(idx)), replace=False)
         pts, nrm = self.points[pick], self.normals[pick]
         d = -nrm.copy()
         d[:, 2] = 0.0

@@ -90,7 +90,7 @@ def label_objects_3d(objects, gripper: GripperGeometry = WSG50, rng: np.random.G
     for k, (spec, _X) in enumerate(objects):
         oid = int(spec.object_id)
         ol = ObjectLabels(oid, str(getattr(spec, "name", oid)))
-        good, failed = _check_proposals(scene, k, gripper, params, rng, ol)
+        good, failed = check_proposals(scene, k, gripper, params, rng, ol)
         kept = suppress_near_duplicates(good, params.nms_distance_m, params.nms_angle_deg,
                                         params.max_grasps_per_object)
         ol.grasps = [Grasp3D(X, w, pre, oid, q) for q, X, w, pre in kept]
@@ -100,14 +100,15 @@ def label_objects_3d(objects, gripper: GripperGeometry = WSG50, rng: np.random.G
     return SceneLabels(out)
 
 
-def _check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, params: LabellerParams,
-                     rng: np.random.Generator, ol: ObjectLabels):
-    """Propose and check grasps on object ``k``; counts ``ol.proposals`` and ``ol.rejections``.
+def check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, params: LabellerParams,
+                     rng: np.random.Generator, ol: ObjectLabels, props: list[tuple] | None = None):
+    """Check proposals on object ``k`` (``props``, else ``scene.propose(k, rng)``); counts
+    ``ol.proposals`` and ``ol.rejections``.
 
     Returns (good, failed): good = [(quality, X_WG, width, pre_open)] of accepted grasps,
     failed = [(reason, X_WG, width, pre_open)] of rejected ones.
     """
-    props = scene.propose(k, rng)
+    props = scene.propose(k, rng) if props is None else props
     ol.proposals = len(props)
     good, failed = [], []
     for X, pre, w_ray in props:

@@ -2,10 +2,11 @@
 
 Trial ``k`` of object ``o`` uses the placement seed ``trial_seed(seed, object_id, k)``, so results
 do not depend on the order or the process a trial runs in. The ground truth (the labeller's
-rectangles for the settled scene) is computed once per trial: the judge's "detected" rule uses it,
-and a source that needs ground truth (the oracle) gets the same labels. Only a source that reads
-the negatives (``reads_negative_labels``: label validation) pays for the labeller's planner-pose
-check of them (``LabellerParams.for_positives`` says why that is safe).
+rectangles for the settled scene) is computed once per trial: the judge's "detected" rule uses it
+(and looks again at full resolution only when it finds no match), and a source that needs ground
+truth (the oracle) gets the same labels. Only a source that reads the negatives
+(``reads_negative_labels``: label validation) pays for the labeller's planner-pose check of them
+(``LabellerParams.for_positives`` says why that is safe).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import time
 from planning.grasp_source import GraspSource
 from planning.gripper import WSG50
 from station.labels.label_types import LabellerParams
+from station.labels.matching import matching_positive
 from station.labels.oracle import GroundTruth, label_scene
 from station.loop.pick_fsm import PlanOutcome
 from station.sim.config import TABLE_Z
@@ -23,8 +25,9 @@ from station.trials.executors import TrialExecutor
 from station.trials.judge import (
     PickOutcome,
     PickTrialResult,
-    is_detected,
+    detection,
     judge_pick,
+    judged_object_id,
     record_failure,
     trial_seed,
 )
@@ -61,8 +64,8 @@ def run_trial(executor: TrialExecutor, source: GraspSource, obj_index: int, tria
         poses = object_poses(station, context)
         scene = tuple((o.spec, poses[o.object_id]) for o in station.objects)
         t = time.perf_counter()
-        labels = label_scene(scene, station.intrinsics, station.X_WC, WSG50, ts, TABLE_Z,
-                             label_params or trial_label_params(source))
+        params = label_params or trial_label_params(source)
+        labels = label_scene(scene, station.intrinsics, station.X_WC, WSG50, ts, TABLE_Z, params)
         tm["label_ms"] = 1000 * (time.perf_counter() - t)
         truths = {ol.object_id: ol.positives for ol in labels.objects}
 
@@ -85,7 +88,12 @@ def run_trial(executor: TrialExecutor, source: GraspSource, obj_index: int, tria
         res.grasp = g.to_dict()
         res.plan = plan.to_dict()
         res.grasp_pose = plan.grasp_pose.to_dict() if plan.grasp_pose is not None else None
-        res.detected = is_detected(g, started.label, truths, obj.object_id)
+        oid = judged_object_id(g, started.label, truths, obj.object_id)
+        t = time.perf_counter()
+        res.detected_by = detection(g, truths.get(oid, []), lambda: matching_positive(
+            scene, oid, g, station.intrinsics, station.X_WC, WSG50, ts, TABLE_Z, params) is not None)
+        res.detected = res.detected_by is not None
+        tm["judge_detected_ms"] = 1000 * (time.perf_counter() - t)
 
         sim_t0 = started.t_start
 

@@ -9,7 +9,9 @@
 * ``timeout``: the trial ran past its wall-clock limit; ``error``: an exception (its text is kept).
 
 "Detected" (the paper's vision column): the executed image grasp matches a ground-truth rectangle
-of the object under its centre (perception.grasp.is_correct: Jaccard > 0.25, angle < 30 deg).
+of the object under its centre (perception.grasp.is_correct: Jaccard > 0.25, angle < 30 deg):
+one of the trial's labels, else a positive of the labeller at full resolution
+(station/labels/matching.py says why the second look; ``detected_by`` says which one matched).
 """
 
 from __future__ import annotations
@@ -31,6 +33,13 @@ from station.sim.config import TABLE_Z
 from station.sim.ground_truth import finger_opening, object_state
 
 LIFT_TARGET_M = 0.10
+
+
+class DetectedBy(StrEnum):
+    """Which ground truth a detected grasp matched."""
+
+    LABELS = "labels"                    # one of the trial's labels
+    FULL_RESOLUTION = "full_resolution"  # only a positive of the labeller at full resolution
 
 
 class PickOutcome(StrEnum):
@@ -60,6 +69,7 @@ class PickTrialResult:
     success: bool = False
     reason: PickOutcome = PickOutcome.ERROR
     detected: bool | None = None
+    detected_by: DetectedBy | None = None
     message: str = ""
     n_grasps: int = 0
     candidate_index: int | None = None
@@ -75,16 +85,27 @@ class PickTrialResult:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["reason"] = str(self.reason)
+        d["detected_by"] = None if self.detected_by is None else str(self.detected_by)
         return d
 
 
-def is_detected(grasp: Grasp, label: np.ndarray | None, truths: dict[int, list[Grasp]],
-                object_id: int) -> bool:
-    """The paper's vision test: does ``grasp`` match a true rectangle of the object under its
-    centre (by the label image; else of ``object_id``)?"""
+def judged_object_id(grasp: Grasp, label: np.ndarray | None, truths: dict[int, list[Grasp]],
+                     object_id: int) -> int:
+    """The object whose ground truth judges ``grasp``: the one under its centre in the label
+    image when it has labels, else ``object_id``."""
     oid = pixel_at(label, grasp.center_px) or 0
-    truth = truths.get(oid) or truths.get(object_id, [])
-    return matches_any(grasp, truth)
+    return oid if truths.get(oid) else object_id
+
+
+def detection(grasp: Grasp, truth: list[Grasp],
+              full_resolution: Callable[[], bool] | None = None) -> DetectedBy | None:
+    """The paper's vision test: does ``grasp`` match one of ``truth``, else (when given) does
+    ``full_resolution()`` find a matching positive? None when neither."""
+    if matches_any(grasp, truth):
+        return DetectedBy.LABELS
+    if full_resolution is not None and full_resolution():
+        return DetectedBy.FULL_RESOLUTION
+    return None
 
 
 def between_fingers(p_G: np.ndarray, opening_m: float, gripper: GripperGeometry = WSG50) -> bool:

@@ -12,7 +12,7 @@ import math
 from itertools import combinations
 
 from perception.reporting import median, print_table
-from station.trials.judge import PickOutcome
+from station.trials.judge import DetectedBy, PickOutcome
 
 Z_95 = 1.96
 
@@ -85,6 +85,7 @@ def summarize(results: list[dict]) -> dict:
     avg["trials"] = len(results) // max(len(policies), 1)
     table.append(avg)
     failures = {str(reason): sum(1 for r in results if r["reason"] == reason) for reason in PickOutcome}
+    full_res = sum(1 for r in results if r.get("detected_by") == DetectedBy.FULL_RESOLUTION)
     tm = [r["timing"] for r in results]
     timing = {
         "detect_ms": median(t.get("detect_ms") for t in tm),
@@ -100,12 +101,17 @@ def summarize(results: list[dict]) -> dict:
         "cpu_over_sim": median((t["cpu_s"] / t["sim_s"]) if t.get("sim_s") else None for t in tm),
         "station_build_s": median(t.get("build_s") for t in tm),
     }
-    return {"table": table, "failures": failures, "timing": timing}
+    return {"table": table, "failures": failures, "detected_at_full_resolution": full_res,
+            "timing": timing}
 
 
 def print_summary(summary: dict, source: str) -> None:
     print_table(f"Physical grasping (source: {source}; detected = vision correct, physical = "
                 f"picked and held; rate [Wilson 95 % interval])", printable(summary["table"]))
+    n = summary.get("detected_at_full_resolution", 0)
+    if n:
+        print(f"{n} detected grasp(s) matched no label of the trial, only a positive of the labeller "
+              "at full resolution (station/labels/matching.py)")
     print()
     print_table("Failure reasons", [{"reason": k, "trials": v} for k, v in summary["failures"].items()])
     print()
