@@ -32,7 +32,7 @@ def test_seeded_oracle_pick_succeeds(stapler_env):
 
     r = run_trial(stapler_env, make_source("oracle"), 0, trial=0, seed=0, policy="top1")
     assert r.reason == "success", r.message
-    assert r.success and r.detected
+    assert r.success and r.detected and r.detected_by == "labels"
     assert r.lift_height_m >= 0.10
     assert r.timing["plan_ms"] > 0 and r.timing["sim_s"] > 5.0
     json.dumps(r.to_dict())  # every field serialises
@@ -45,19 +45,36 @@ def test_no_grasp_is_a_result_not_an_exception(stapler_env):
     assert not r.success and r.reason == "no_grasp"
 
 
+@pytest.mark.slow
+def test_a_grasp_across_the_stapler_at_45_degrees_is_not_detected_at_any_resolution(stapler_env):
+    """The judge's second look (the labeller at full resolution) finds no positive at an angle
+    where the stapler's parallel sides lie outside the friction cone."""
+    from perception.grasp import Grasp
+    from station.trials.driver import run_trial
+
+    g = Grasp(**run_trial(stapler_env, make_source("oracle"), 0, trial=0, seed=0).grasp)
+    turned = Grasp(g.center_px, g.angle_deg + 45.0, g.opening_px, g.jaw_px)
+    r = run_trial(stapler_env, StaticGraspSource([turned]), 0, trial=0, seed=0, source_name="static")
+    assert r.grasp is not None, r.message                # planned and executed ...
+    assert r.detected is False and r.detected_by is None  # ... and no labeller positive there
+    assert r.timing["judge_detected_ms"] > 0
+
+
 def test_summary_layout():
     from station.trials.report import summarize
 
-    def fake(name, policy, ok, det, reason):
+    def fake(name, policy, ok, det, reason, by=None):
         return {"object_name": name, "policy": policy, "success": ok, "detected": det,
+                "detected_by": by if by else ("labels" if det else None),
                 "reason": reason, "timing": {"plan_ms": 10.0, "wall_s": 5.0, "sim_s": 6.0,
                                              "cpu_s": 4.0, "detect_ms": 1.0}}
 
     rs = [fake("household/ball", "top1", True, True, "success"),
-          fake("household/ball", "top1", False, True, "slipped"),
+          fake("household/ball", "top1", False, True, "slipped", "full_resolution"),
           fake("household/mouse", "top1", True, True, "success"),
           fake("household/mouse", "top1", False, False, "missed")]
     s = summarize(rs)
+    assert s["detected_at_full_resolution"] == 1
     assert [row["object"] for row in s["table"]] == ["ball", "mouse", "average"]
     assert s["table"][-1]["top1 physical"]["rate"] == 0.5
     assert s["table"][-1]["top1 detected"]["rate"] == 0.75
