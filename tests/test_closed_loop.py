@@ -282,3 +282,27 @@ def test_an_object_resting_on_the_pile_in_the_bin_is_in_the_bin():
     assert b.contains([cx + 0.05, cy - 0.05, 0.147])       # the bowl on a 4-object pile
     assert not b.contains([cx + 0.15, cy, 0.0])             # on the table beside the bin
     assert not b.contains([cx, cy, 0.30])                   # above it (still in the fingers)
+
+
+@pytest.mark.slow
+def test_a_new_closed_loop_environment_draws_its_first_capture_like_every_later_one():
+    """The render engine's first frame in this diagram differed from later ones on a few edge
+    pixels (6 px of the household scissors, pick seed 0, trial 1), which flipped a near-tie
+    grasp: a trial's result depended on whether it was the first its worker ran."""
+    from station.loop.environment import ClosedLoopPickEnvironment
+    from station.loop.pick_fsm import PickMode
+    from station.objects import household_object
+    from station.trials.judge import trial_seed
+
+    spec = household_object("scissors")
+    env = ClosedLoopPickEnvironment(objects=[spec], source=StaticGraspSource([]))
+
+    def capture():
+        simulator, context, _ = env.reset(trial_seed(0, spec.object_id, 1))
+        env.start(context)
+        env.run_until(simulator, lambda s: s.mode == PickMode.DONE, 1.0, chunk_s=0.01)
+        return env.detections(context)[-1].observation
+
+    first, again = capture(), capture()
+    assert np.array_equal(first.rgb, again.rgb)
+    assert np.array_equal(first.depth_m, again.depth_m, equal_nan=True)

@@ -88,6 +88,14 @@ class ClosedLoopPickEnvironment:
         b.Connect(force.get_output_port(), sd.GetInputPort("wsg.force_limit"))
         self.diagram = b.Build()
         self.diagram.set_name("closed_loop_pick")
+        # One frame drawn now, of a default context. In this diagram the render engine's first
+        # frame differs from all later ones on a few edge pixels (6 px of the household scissors
+        # in pick seed 0, trial 1), enough to flip a near-tie grasp to another angle class. So
+        # a trial's result depended on whether it was the first its process ran: with two
+        # workers 2 of 600 detector grasps changed between runs of one command. After this frame
+        # every capture of a state is the same.
+        placement.capture(self.station, self.station.diagram.GetMyContextFromRoot(
+            self.diagram.CreateDefaultContext()))
         self.build_s = time.perf_counter() - t0
 
     # ---- contexts --------------------------------------------------------------------------------
