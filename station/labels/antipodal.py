@@ -217,6 +217,13 @@ class AntipodalScene:
         tilt_ok = np.abs(self.normals[idx, 2]) < math.sin(math.radians(self.params.max_normal_tilt_deg))
         return idx[tilt_ok]
 
+    def closing_axes(self, samples: np.ndarray) -> np.ndarray:
+        """Unit closing axes (N, 3) of proposals from ``samples``: their inward normals, horizontal."""
+        d = -self.normals[samples].copy()
+        d[:, 2] = 0.0
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        return d
+
     def propose(self, k: int, rng: np.random.Generator, samples: np.ndarray | None = None):
         """Antipodal proposals for object ``k``: (X_WG, pre_open, ray width) tuples.
 
@@ -232,10 +239,8 @@ class AntipodalScene:
             pick = idx
         if len(pick) == 0:
             return []
-        pts, nrm = self.points[pick], self.normals[pick]
-        d = -nrm.copy()
-        d[:, 2] = 0.0
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        pts = self.points[pick]
+        d = self.closing_axes(pick)
         jit = np.radians(rng.uniform(-p.yaw_jitter_deg, p.yaw_jitter_deg, len(d)))
         c, s = np.cos(jit), np.sin(jit)
         d = np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], np.zeros(len(d))])

@@ -101,7 +101,7 @@ def label_objects_3d(objects, gripper: GripperGeometry = WSG50, rng: np.random.G
 
 
 def check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, params: LabellerParams,
-                     rng: np.random.Generator, ol: ObjectLabels, props: list[tuple] | None = None):
+                    rng: np.random.Generator, ol: ObjectLabels, props: list[tuple] | None = None):
     """Check proposals on object ``k`` (``props``, else ``scene.propose(k, rng)``); counts
     ``ol.proposals`` and ``ol.rejections``.
 

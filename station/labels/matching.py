@@ -52,9 +52,7 @@ def matching_positive(objects, object_id: int, grasp: Grasp, intrinsics: CameraI
     if len(idx) == 0:
         return None
     # the samples' image positions and closing angles (before the proposals' yaw jitter)
-    d_W = -scene.normals[idx].copy()
-    d_W[:, 2] = 0.0
-    d_W /= np.linalg.norm(d_W, axis=1, keepdims=True)
+    d_W = scene.closing_axes(idx)
     X_CW = invert_pose(np.asarray(X_WC, dtype=float))
     uv = intrinsics.project(transform_points(X_CW, scene.points[idx]))
     uv_d = intrinsics.project(transform_points(X_CW, scene.points[idx] + 0.01 * d_W))
