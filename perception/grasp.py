@@ -36,8 +36,13 @@ def wrap_angle_deg(angle_deg: float) -> float:
 
 def angle_difference_deg(a_deg: float, b_deg: float) -> float:
     """Smallest difference between two closing-axis angles, modulo 180 degrees, in [0, 90]."""
-    d = abs(wrap_angle_deg(a_deg - b_deg))
-    return float(min(d, 180.0 - d))
+    return float(angle_differences_deg(a_deg, b_deg))
+
+
+def angle_differences_deg(a_deg: np.ndarray | float, b_deg: np.ndarray | float) -> np.ndarray:
+    """``angle_difference_deg`` element-wise (numpy broadcasting), for many grasps at once."""
+    d = np.abs((np.asarray(a_deg, dtype=float) - np.asarray(b_deg, dtype=float) + 90.0) % 180.0 - 90.0)
+    return np.minimum(d, 180.0 - d)
 
 
 def angle_step_deg(num_classes: int = DEFAULT_NUM_ANGLE_CLASSES) -> float:

@@ -6,6 +6,7 @@ import pytest
 from perception.grasp import (
     Grasp,
     angle_difference_deg,
+    angle_differences_deg,
     angle_to_class,
     class_to_angle,
     is_correct,
@@ -29,6 +30,15 @@ def test_angle_wraps_modulo_180():
     assert Grasp((0, 0), 90.0, 10, 5).angle_deg == pytest.approx(-90.0)
     assert angle_difference_deg(89.0, -89.0) == pytest.approx(2.0)
     assert angle_difference_deg(10.0, 190.0) == pytest.approx(0.0)
+
+
+def test_angle_differences_are_the_scalar_difference_element_wise():
+    a = np.array([89.0, 10.0, -90.0, 45.0, 0.0])
+    b = np.array([-89.0, 190.0, 90.0, -45.0, 120.0])
+    got = angle_differences_deg(a, b)
+    assert got.shape == (5,)
+    assert got.tolist() == [angle_difference_deg(x, y) for x, y in zip(a, b)]
+    assert angle_differences_deg(a, 0.0).tolist() == pytest.approx([89.0, 10.0, 90.0, 45.0, 0.0])
 
 
 def test_angle_classes_paper_convention():

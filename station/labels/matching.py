@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from perception.camera import CameraIntrinsics, invert_pose, transform_points
-from perception.grasp import ANGLE_TOLERANCE_DEG, Grasp, is_correct
+from perception.grasp import ANGLE_TOLERANCE_DEG, Grasp, angle_differences_deg, is_correct
 from planning.gripper import WSG50, GripperGeometry
 from station.labels.antipodal import AntipodalScene
 from station.labels.label_types import LabellerParams, ObjectLabels
@@ -57,7 +57,7 @@ def matching_positive(objects, object_id: int, grasp: Grasp, intrinsics: CameraI
     uv = intrinsics.project(transform_points(X_CW, scene.points[idx]))
     uv_d = intrinsics.project(transform_points(X_CW, scene.points[idx] + 0.01 * d_W))
     ang = np.degrees(np.arctan2(uv_d[:, 1] - uv[:, 1], uv_d[:, 0] - uv[:, 0]))
-    turn = np.abs((ang - grasp.angle_deg + 90.0) % 180.0 - 90.0)
+    turn = angle_differences_deg(ang, grasp.angle_deg)
     keep = turn < ANGLE_TOLERANCE_DEG + params.yaw_jitter_deg + _PERSPECTIVE_SLACK_DEG
     idx, uv = idx[keep], uv[keep]
     # a matching positive nearly repeats the grasp, so one of its contacts lies by the grasp's

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from perception.camera import CameraIntrinsics, invert_pose, transform_points
-from perception.grasp import ANGLE_TOLERANCE_DEG, Grasp, is_correct
+from perception.grasp import ANGLE_TOLERANCE_DEG, Grasp, angle_differences_deg, is_correct
 from planning.gripper import WSG50, GripperGeometry
 from station.labels.label_types import LabellerParams, ObjectLabels, SceneLabels
 
@@ -84,9 +84,8 @@ def project_labels(labels: SceneLabels, intrinsics: CameraIntrinsics, X_WC: np.n
             if g2 is None:
                 continue
             r2 = 0.5 * math.hypot(g2.opening_px, g2.jaw_px)
-            da = np.abs((g2.angle_deg - pos_a + 90.0) % 180.0 - 90.0)
             near = np.flatnonzero((np.hypot(*(pos_c - g2.center_px).T) < pos_r + r2 + 1.0)
-                                  & (np.minimum(da, 180.0 - da) < ANGLE_TOLERANCE_DEG + 1e-6))
+                                  & (angle_differences_deg(g2.angle_deg, pos_a) < ANGLE_TOLERANCE_DEG + 1e-6))
             if any(is_correct(g2, all_pos[i]) for i in near):
                 continue
             n.negative_grasps.append(g3)
