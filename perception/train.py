@@ -21,6 +21,9 @@ fields of :class:`TrainOptions`). The run, in small steps (:func:`setup_data`,
   restores model, optimiser, schedule, step and RNG and continues mid-epoch. The final weights
   are also written as an fp16 inference checkpoint ``model.pt``.
 * Final evaluation on the held-out part of the split -> ``eval_<split>/eval.json`` + plot.
+* With ``--val-images N``: the same N held-out images evaluated every ``--val-minutes`` of
+  training (and at the start and the end) -> ``val.csv``, a panel of ``training_curves.png``
+  (perception/validation.py); that time is left out of the budget.
 
 The loop serves other networks too: ``train(opts, command, network)`` with a :class:`Network`
 that says how that network is configured, built, checkpointed and evaluated (the default,
@@ -95,6 +98,8 @@ class TrainOptions:
     no_augment: bool = False
     eval_max_images: int | None = None
     no_eval: bool = False
+    val_images: int = 0                     # validation curve: this many held-out images (0: off) ...
+    val_minutes: float = 10.0               # ... every this many minutes of training
     device: str = "cpu"
     init: str | None = None                 # fine-tune: start from these detector weights (a new run)
     mix_data: str | Path | None = None      # mixed batches: a second dataset's train part ...
@@ -272,6 +277,10 @@ class Clock:
     def elapsed(self, now: float | None = None) -> float:
         return self.elapsed0 + (time.time() if now is None else now) - self.t_start
 
+    def pause(self, seconds: float) -> None:
+        """Leave ``seconds`` out of the training time (a validation run)."""
+        self.t_start += seconds
+
 
 # ---- resume -------------------------------------------------------------------------------------
 TRAINING_STATE_KEYS = ("optimizer", "step", "total_steps", "elapsed_s", "torch_rng", "args")
@@ -307,6 +316,10 @@ def restore(state: dict, opts: TrainOptions, model: torch.nn.Module, opt: torch.
         raise TrainingInputError("--resume of a --minutes run needs its budget")
     # the loss is part of the run, like its schedule: a resumed run keeps its box-loss weight
     opts = dataclasses.replace(opts, box_loss_weight=state["args"].get("box_loss_weight", 1.0))
+    # and its validation sample (the curve's points compare only on the same images), unless given
+    if not opts.val_images:
+        opts = dataclasses.replace(opts, val_images=state["args"].get("val_images", 0),
+                                   val_minutes=state["args"].get("val_minutes", opts.val_minutes))
     torch.set_rng_state(state["torch_rng"])
     return step, total_steps, elapsed0, opts
 
@@ -415,12 +428,14 @@ class PeriodicCheckpoint:
 
 
 def plot_training_log(log_csv: Path, path: Path, title: str) -> None:
-    """``log.csv`` as a PNG: every loss column and the learning rate against the step."""
+    """``log.csv`` as a PNG: every loss column and the learning rate against the step, and the
+    validation curve (``val.csv`` beside it, when the run wrote one)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from perception.reporting import atomic_path
+    from perception.validation import read_val_log
 
     with open(log_csv, newline="") as f:
         rows = [r for r in csv.DictReader(f) if r.get("step")]
@@ -428,7 +443,20 @@ def plot_training_log(log_csv: Path, path: Path, title: str) -> None:
         return
     steps = [int(r["step"]) for r in rows]
     losses = [k for k in rows[0] if k.startswith("loss")]
-    fig, (ax, ax_lr) = plt.subplots(2, 1, figsize=(6, 5), sharex=True, height_ratios=(3, 1))
+    val = read_val_log(Path(log_csv).parent / "val.csv")
+    if val:
+        fig, (ax, ax_val, ax_lr) = plt.subplots(3, 1, figsize=(6, 7.5), sharex=True, height_ratios=(3, 2, 1))
+        vs = [r["step"] for r in val]
+        for k, label in (("top1_j0.25", "top-1, J > 0.25"), ("top1_j0.40", "top-1, J > 0.40"),
+                         ("miss_rate_at_1fppi", "miss rate @ 1 FPPI")):
+            ax_val.plot(vs, [100 * r[k] if r[k] is not None else float("nan") for r in val], "o-",
+                        ms=3, label=label)
+        ax_val.set_ylabel(f"held-out, {val[-1]['images']} images (%)")
+        ax_val.set_ylim(0, 100)
+        ax_val.legend(fontsize=7)
+        ax_val.grid(True, alpha=0.3)
+    else:
+        fig, (ax, ax_lr) = plt.subplots(2, 1, figsize=(6, 5), sharex=True, height_ratios=(3, 1))
     for k in losses:
         ax.plot(steps, [float(r[k] or "nan") for r in rows], lw=2 if k == "loss" else 1, label=k)
     ax.set_yscale("log")
@@ -470,6 +498,25 @@ def evaluate_held_out(opts: TrainOptions, cfg: DetectorConfig, model_path: Path,
     res.update({"split": opts.split, "part": "test", "data": str(opts.data), "format": opts.format})
     report(res, out / f"eval_{opts.split}", f"{cfg.name} detector, {opts.split}-wise test split")
     return {k: v for k, v in res.items() if k not in ("fppi_curve", "per_object")}
+
+
+def validation(opts: TrainOptions, net: "Network", cfg, path: Path, append: bool):
+    """The run's :class:`~perception.validation.PeriodicValidation`, or None (``val_images`` 0, or
+    no held-out part: said once)."""
+    from perception.validation import PeriodicValidation, Strided
+
+    if not opts.val_images:
+        return None
+    try:
+        test = _open(opts, "test")
+    except TrainingInputError as e:
+        print(f"no validation curve: {e}")
+        return None
+    if test is None or not len(test):
+        print("no validation curve: the split has no held-out part")
+        return None
+    return PeriodicValidation(Strided(test, opts.val_images), opts.val_minutes, path, append,
+                              lambda model: net.inference(model, cfg, opts.threads))
 
 
 # ---- what differs between the networks trained here ---------------------------------------------
@@ -551,9 +598,18 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
                                  net.save_checkpoint)
 
     periodic = PeriodicCheckpoint(opts.ckpt_minutes, save)
+    val = validation(opts, net, cfg, out / "val.csv", append=state is not None)
+
+    def validate(force: bool = False) -> None:
+        if val is not None and (force or val.due(clock.elapsed())):
+            t0 = time.time()
+            val.run(model, step, data.steps_per_epoch, clock.elapsed(t0))
+            clock.pause(time.time() - t0)
+
     loss_weights = {"loss_box_reg": opts.box_loss_weight}
     model.train()
     done = sched.finished(step, elapsed0)
+    validate()
     while not done:
         epoch, offset = divmod(step, data.steps_per_epoch)
         for images, targets in epoch_loader(data, opts, epoch, offset):
@@ -567,6 +623,8 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
             if sched.finished(step, clock.elapsed()):
                 done = True
                 break
+            validate()
+    validate(force=val is not None and val.rows[-1]["step"] != step)
     save(final=True)
     wall = clock.elapsed()
     log.close()

@@ -215,6 +215,26 @@ def test_train_cli_checkpoints_and_resumes(toy, tmp_path):
     assert det.cfg.input_size == 128
 
 
+def test_validation_curve_is_written_and_does_not_change_the_training(toy, tmp_path):
+    from perception.validation import read_val_log
+    from station.commands.train import main as train_main
+    common = ["--data", str(toy), "--split", "image", "--input-size", "128", "--batch-size", "2",
+              "--workers", "0", "--log-every", "1", "--no-eval", "--epochs", "1"]
+    assert train_main(common + ["--out", str(tmp_path / "plain")]) == 0
+    # --val-minutes large: the points are the start (the initial weights) and the end
+    assert train_main(common + ["--out", str(tmp_path / "val"), "--val-images", "2", "--val-minutes", "600"]) == 0
+    rows = read_val_log(tmp_path / "val" / "val.csv")
+    assert [r["step"] for r in rows] == [0, 2] and all(r["images"] == 1 for r in rows)  # the toy's held-out part
+    assert all(r["top1_j0.25"] is None or 0.0 <= r["top1_j0.25"] <= 1.0 for r in rows)
+    assert (tmp_path / "val" / "training_curves.png").stat().st_size > 0
+    a = torch.load(tmp_path / "plain" / "model.pt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "val" / "model.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)               # same seed, same weights
+    # a resumed run keeps its validation sample and appends to the curve
+    assert train_main(common[:-1] + ["2", "--out", str(tmp_path / "val"), "--resume"]) == 0
+    assert [r["step"] for r in read_val_log(tmp_path / "val" / "val.csv")] == [0, 2, 4]
+
+
 def test_init_starts_from_the_given_weights_and_mix_data_adds_the_second_set(toy, tmp_path):
     from station.commands.train import main as train_main
     common = ["--split", "image", "--input-size", "128", "--batch-size", "2", "--workers", "0",

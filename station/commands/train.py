@@ -78,6 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--eval-max-images", type=positive_int, default=None)
     p.add_argument("--no-eval", action="store_true")
+    p.add_argument("--val-images", type=non_negative_int, default=0,
+                   help="validation curve: evaluate this many held-out images, spread over the "
+                        "split's test part, every --val-minutes of training (default 0: off)")
+    p.add_argument("--val-minutes", type=float_in(0.01), default=10.0,
+                   help="minutes of training between validation points (default 10; their time "
+                        "is not counted in --minutes)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--init", default=None, metavar="WEIGHTS",
                    help="start from these detector weights (a path or a shipped name): fine-tuning")
