@@ -195,6 +195,11 @@ def evaluate(detector, dataset: Sequence, max_images: int | None = None, progres
     return res
 
 
+def spread_indices(n: int, count: int) -> list[int]:
+    """``count`` indices spread evenly over ``range(n)``, first and last included (all if n <= count)."""
+    return sorted({int(k) for k in np.linspace(0, n - 1, min(count, n)).round()}) if n > 0 else []
+
+
 def draw_examples(detector, dataset: Sequence, path: Path, title: str, count: int = 8,
                   max_images: int | None = None) -> None:
     """``path``: the ranked detections of ``count`` images spread evenly over the evaluated ones
@@ -205,7 +210,7 @@ def draw_examples(detector, dataset: Sequence, path: Path, title: str, count: in
     n = len(dataset) if max_images is None else min(len(dataset), max_images)
     if n == 0 or count < 1:
         return
-    picks = sorted({int(k) for k in np.linspace(0, n - 1, min(count, n)).round()})
+    picks = spread_indices(n, count)
     samples = [dataset[k] for k in picks]
     preds = detector.detect([s.rgb for s in samples], [s.depth_m for s in samples], nan_as_missing=True)
     write_image(path, example_grid([(s.rgb, p, s.grasps) for s, p in zip(samples, preds)], title))

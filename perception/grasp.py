@@ -35,8 +35,10 @@ def wrap_angle_deg(angle_deg: float) -> float:
 
 
 def angle_difference_deg(a_deg: float, b_deg: float) -> float:
-    """Smallest difference between two closing-axis angles, modulo 180 degrees, in [0, 90]."""
-    return float(angle_differences_deg(a_deg, b_deg))
+    """Smallest difference between two closing-axis angles, modulo 180 degrees, in [0, 90].
+    Plain floats: it runs per grasp pair in the metric and the labeller (numpy here is 8x slower)."""
+    d = abs(wrap_angle_deg(a_deg - b_deg))
+    return float(min(d, 180.0 - d))
 
 
 def angle_differences_deg(a_deg: np.ndarray | float, b_deg: np.ndarray | float) -> np.ndarray:

@@ -600,8 +600,9 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
     periodic = PeriodicCheckpoint(opts.ckpt_minutes, save)
     val = validation(opts, net, cfg, out / "val.csv", append=state is not None)
 
-    def validate(force: bool = False) -> None:
-        if val is not None and (force or val.due(clock.elapsed())):
+    def validate(final: bool = False) -> None:
+        """A validation point when one is due; at the end, one for the final weights."""
+        if val is not None and (val.due(clock.elapsed()) or (final and val.last_step != step)):
             t0 = time.time()
             val.run(model, step, data.steps_per_epoch, clock.elapsed(t0))
             clock.pause(time.time() - t0)
@@ -624,7 +625,7 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
                 done = True
                 break
             validate()
-    validate(force=val is not None and val.rows[-1]["step"] != step)
+    validate(final=True)
     save(final=True)
     wall = clock.elapsed()
     log.close()

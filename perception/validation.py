@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 from typing import Callable, Sequence
 
-import numpy as np
 import torch
 
 VAL_FIELDS = ["step", "epoch", "elapsed_s", "images", "top1_j0.25", "top1_j0.40", "miss_rate_at_1fppi",
@@ -25,9 +24,10 @@ class Strided(Sequence):
     """``count`` samples of ``dataset`` spread evenly over it (all of them if it has fewer)."""
 
     def __init__(self, dataset: Sequence, count: int):
-        n = len(dataset)
+        from perception.evaluate import spread_indices
+
         self.dataset = dataset
-        self.index = sorted({int(k) for k in np.linspace(0, n - 1, min(count, n)).round()}) if n else []
+        self.index = spread_indices(len(dataset), count)
         self.object_names = getattr(dataset, "object_names", {}) or {}
 
     def __len__(self) -> int:
@@ -46,11 +46,13 @@ class PeriodicValidation:
     def __init__(self, sample: Sequence, minutes: float, path: Path, append: bool,
                  inference: Callable[[torch.nn.Module], object]):
         self.sample, self.minutes, self.path, self.inference = sample, minutes, Path(path), inference
-        self.rows = read_val_log(self.path) if append else []
+        last = (read_val_log(self.path) or [None])[-1] if append else None
         if not append or not self.path.is_file():
             with open(self.path, "w", newline="") as f:
                 csv.DictWriter(f, fieldnames=VAL_FIELDS).writeheader()
-        self.last_elapsed = self.rows[-1]["elapsed_s"] if self.rows else None
+        # the last point written (resume: the run's), None before the first
+        self.last_step = last["step"] if last else None
+        self.last_elapsed = last["elapsed_s"] if last else None
 
     def due(self, elapsed_s: float) -> bool:
         return self.last_elapsed is None or elapsed_s - self.last_elapsed >= self.minutes * 60
@@ -71,8 +73,7 @@ class PeriodicValidation:
                "miss_rate_at_1fppi": res["miss_rate_at_1fppi"], "eval_s": time.perf_counter() - t0}
         with open(self.path, "a", newline="") as f:
             csv.DictWriter(f, fieldnames=VAL_FIELDS).writerow(row)
-        self.rows.append(row)
-        self.last_elapsed = elapsed_s
+        self.last_step, self.last_elapsed = step, elapsed_s
         print(f"val step {step}: top-1 {_pct(row['top1_j0.25'])} (J>0.25), {_pct(row['top1_j0.40'])} "
               f"(J>0.40), miss rate {_pct(row['miss_rate_at_1fppi'])} @ 1 FPPI on {row['images']} "
               f"held-out images ({row['eval_s']:.0f} s)", flush=True)
