@@ -103,6 +103,10 @@ class DetectorConfig:
             raise ValueError(f"null_rule must be 'best' or 'total', got {self.null_rule!r}")
         if self.null_fallback < 0:
             raise ValueError(f"null_fallback must be >= 0, got {self.null_fallback}")
+        if self.backbone == "resnet_lite" and (len(self.backbone_widths) != 5 or len(self.backbone_blocks) != 5
+                                               or min(self.backbone_widths) < 1 or min(self.backbone_blocks) < 0):
+            raise ValueError("resnet_lite needs 5 stage widths (>= 1) and 5 block counts (>= 0), got "
+                             f"{self.backbone_widths} and {self.backbone_blocks}")
         if len(self.anchor_sizes) != 3 or len(self.aspect_ratios) != 3:
             raise ValueError("the grasp proposal network uses 3 scales x 3 aspect ratios")
         if self.num_angle_classes < 2:
@@ -159,3 +163,31 @@ def get_config(preset: str = "default", **overrides) -> DetectorConfig:
         raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
     cfg = PRESETS[preset]
     return cfg.replace(**overrides) if overrides else cfg
+
+
+
+_OPTIONAL = ("crop_xywh", "backbone_checkpoint")   # the fields typed ``X | None``
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """``"FIELD=VALUE"`` -> ``(field, value)``, typed like the default preset's value: a comma list
+    for a tuple (``backbone_widths=16,24,32,64,96``), ``none`` for an optional field. For training
+    ablations (``grasp-station train --set``); ``name`` and ``version`` are not settable. Raises
+    ValueError naming the field and what it expects."""
+    name, sep, raw = (part.strip() for part in text.partition("="))
+    fields = sorted({f.name for f in dataclasses.fields(DetectorConfig)} - {"name", "version"})
+    if not sep or name not in fields:
+        raise ValueError(f"{text!r}: expected FIELD=VALUE, FIELD one of {', '.join(fields)}")
+    default = getattr(PRESETS["default"], name)
+    if name in _OPTIONAL and raw.lower() == "none":
+        return name, None
+    if default is None:
+        return name, raw
+    many = isinstance(default, tuple)
+    kind = type(default[0]) if many else type(default)
+    try:
+        return name, tuple(kind(v) for v in raw.split(",")) if many else kind(raw)
+    except ValueError:
+        noun = {int: "integer", float: "number"}.get(kind, kind.__name__)
+        what = f"comma-separated {noun}s" if many else f"an {noun}" if noun[0] in "aeiou" else f"a {noun}"
+        raise ValueError(f"{name}={raw!r}: expected {what}") from None

@@ -45,7 +45,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from perception.config import DetectorConfig, get_config
+from perception.config import DetectorConfig, get_config, parse_override
 from perception.reporting import write_json
 
 
@@ -106,6 +106,7 @@ class TrainOptions:
     mix_format: str = "ours"                # ... in this layout ...
     mix_fraction: float = 0.5               # ... as this share of every epoch's samples
     box_loss_weight: float = 1.0            # weight of the second stage's box loss (loss_box_reg)
+    config_set: tuple[str, ...] = ()        # "FIELD=VALUE" overrides of the preset (ablations)
 
     def to_dict(self) -> dict:
         """Plain values (paths as str): stored in run.json and in last.pt (weights_only-safe)."""
@@ -203,6 +204,7 @@ def model_config(opts: TrainOptions, state: dict | None) -> DetectorConfig:
         overrides["backbone_checkpoint"] = opts.backbone_checkpoint
     if opts.input_size:
         overrides["input_size"] = opts.input_size
+    overrides.update(parse_override(text) for text in opts.config_set)
     if opts.init:
         return init_config(opts.init).replace(**overrides)
     return get_config(opts.preset, **overrides)

@@ -153,6 +153,12 @@ def test_train_init_refusals_write_nothing(capsys, toy, weights, tmp_path):
         (["--init", str(weights), "--model", "ggcnn"], "--init: an option of our detector"),
         (["--box-loss-weight", "2", "--model", "grconvnet"], "--box-loss-weight: an option of our detector"),
         (["--mix-data", str(tmp_path / "nothing")], "nothing"),
+        (["--set", "backbone_widths=16,32"], "--set: resnet_lite needs 5 stage widths"),
+        (["--set", "head_hidden=1.5"], "--set: head_hidden='1.5': expected an integer"),
+        (["--set", "anchor_size=8,16,24"], "expected FIELD=VALUE"),
+        (["--set", "head_hidden=8", "--resume"], "--set starts a new one"),
+        (["--init", str(weights), "--set", "head_hidden=8"], "--set do not apply"),
+        (["--set", "head_hidden=8", "--model", "ggcnn"], "--set: an option of our detector"),
     ]
     for extra, needle in cases:
         one_line_error(capsys, train.main(base + extra), needle)

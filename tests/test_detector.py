@@ -202,7 +202,8 @@ def test_train_cli_checkpoints_and_resumes(toy, tmp_path):
     out = tmp_path / "run"
     common = ["--data", str(toy), "--out", str(out), "--split", "image", "--input-size", "128",
               "--batch-size", "2", "--workers", "0", "--log-every", "1", "--no-eval"]
-    assert train_main(common + ["--epochs", "1", "--box-loss-weight", "2"]) == 0
+    ablation = ["--set", "backbone_widths=8,16,24,32,48", "--set", "anchor_sizes=8,16,24"]
+    assert train_main(common + ["--epochs", "1", "--box-loss-weight", "2", *ablation]) == 0
     first = torch.load(out / "last.pt", weights_only=True)        # plain tensors/containers only
     assert first["step"] == 2 and (out / "model.pt").is_file()
     assert train_main(common + ["--epochs", "2", "--resume"]) == 0
@@ -213,6 +214,23 @@ def test_train_cli_checkpoints_and_resumes(toy, tmp_path):
     assert rows[0].startswith("step,") and len(rows) == 5       # header + 4 steps, appended on resume
     det = Detector.from_pretrained(out / "model.pt", preset="default")
     assert det.cfg.input_size == 128
+    assert det.cfg.backbone_widths == (8, 16, 24, 32, 48) and det.cfg.anchor_sizes == (8, 16, 24)
+    assert det.model.backbone.out_channels == 48                         # the network built is the --set one
+
+
+def test_config_overrides_are_typed_like_the_preset():
+    from perception.config import parse_override
+    assert parse_override("backbone_widths=12, 24,32,64,96") == ("backbone_widths", (12, 24, 32, 64, 96))
+    assert parse_override("aspect_ratios=0.2,0.5,1") == ("aspect_ratios", (0.2, 0.5, 1.0))
+    assert parse_override("input_size=256") == ("input_size", 256)
+    assert parse_override("box_nms_thresh=0.5") == ("box_nms_thresh", 0.5)
+    assert parse_override("crop_xywh=none") == ("crop_xywh", None)
+    assert parse_override("null_rule=total") == ("null_rule", "total")
+    for bad, needle in [("input_size=3.5", "input_size='3.5': expected an integer"),
+                        ("anchor_sizes=8,x,32", "expected comma-separated integers"),
+                        ("name=mine", "FIELD one of"), ("input_size", "expected FIELD=VALUE")]:
+        with pytest.raises(ValueError, match=needle):
+            parse_override(bad)
 
 
 def test_validation_curve_is_written_and_does_not_change_the_training(toy, tmp_path):

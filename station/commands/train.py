@@ -14,6 +14,7 @@ evaluation (perception/peers/train.py); GG-CNN needs depth, so RGB-only data is 
 ``--init WEIGHTS`` starts a new run from trained detector weights (their network; the input size
 may change); ``--mix-data DIR`` adds a second dataset's train part (``--mix-format``) as
 ``--mix-fraction`` of every epoch's samples, in the same batches; evaluation stays on ``--data``.
+``--set FIELD=VALUE`` changes one field of the preset's network config (an ablation; a new run only).
 Bad input (a missing data directory, a file where OUT should be, a resume file that is not a
 training checkpoint, no training images) is one line and exit status 2, before anything is written.
 """
@@ -96,6 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--box-loss-weight", type=float_in(1e-6), default=1.0,
                    help="weight of the second stage's box-regression loss in the sum (default 1; "
                         "--resume keeps the run's)")
+    p.add_argument("--set", dest="config_set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a field of the preset's network config, for ablations (repeatable; "
+                        "tuples as comma lists: --set backbone_widths=12,24,32,64,96 --set "
+                        "anchor_sizes=16,28,48); a new run from scratch only")
     return p
 
 
@@ -125,12 +130,13 @@ def main(argv: list[str]) -> int:
                                  "--model ggcnn or grconvnet)")
             mode = _check_init(args) if args.init else None
             if mode is None:
-                from perception.config import get_config
-                mode = args.input_mode or get_config(args.preset).input_mode
+                mode = _check_config(args)
         if args.lr is None:
             args.lr = DEFAULT_LR[args.model]
-        if args.model != "detector" and (args.init or args.mix_data or args.box_loss_weight != 1.0):
-            option = "init" if args.init else "mix-data" if args.mix_data else "box-loss-weight"
+        if args.model != "detector" and (args.init or args.mix_data or args.box_loss_weight != 1.0
+                                         or args.config_set):
+            option = ("init" if args.init else "mix-data" if args.mix_data else "set" if args.config_set
+                      else "box-loss-weight")
             raise UsageError(f"--{option}: an option of our detector, not of --model {args.model}")
         if args.mix_data and args.mix_format == "cornell-aug" and mode != "rgb":
             raise UsageError(f"--mix-format cornell-aug: those images have no depth, so the {mode!r} input "
@@ -172,6 +178,21 @@ def main(argv: list[str]) -> int:
     return run(PROG, body)
 
 
+def _check_config(args) -> str:
+    """The preset with ``--input-mode`` / ``--input-size`` / ``--set`` applied must be a network;
+    its input mode. ``--set`` builds a new network, so a resumed run (its own config) refuses it."""
+    from perception.config import get_config, parse_override
+
+    overrides = {k: v for k, v in (("input_mode", args.input_mode), ("input_size", args.input_size)) if v}
+    if args.config_set and args.resume:
+        raise UsageError("--set: --resume continues OUT/last.pt with its own network; --set starts a new one")
+    try:
+        overrides.update(parse_override(text) for text in args.config_set)
+        return get_config(args.preset, **overrides).input_mode
+    except (TypeError, ValueError) as e:
+        raise UsageError(f"--set: {e}") from None
+
+
 def _check_init(args) -> str:
     """``--init``'s checks (a readable detector checkpoint, a new run); its input mode."""
     from perception.detector import CheckpointError, resolve_weights
@@ -179,8 +200,8 @@ def _check_init(args) -> str:
 
     if args.resume:
         raise UsageError("--init starts a new run from weights; --resume continues OUT/last.pt: pass one")
-    if args.preset != "default" or args.backbone_checkpoint:
-        raise UsageError("--init: the weights fix the network; --preset / --backbone-checkpoint do not apply")
+    if args.preset != "default" or args.backbone_checkpoint or args.config_set:
+        raise UsageError("--init: the weights fix the network; --preset / --backbone-checkpoint / --set do not apply")
     path = existing_file(resolve_weights(args.init), "--init weights")
     try:
         mode = init_config(path).input_mode
