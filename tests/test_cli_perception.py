@@ -5,6 +5,7 @@ output file that existed before is left as it was. Checkpoints load with weights
 truncated file and a tampered one (a pickled object that would run code) are refused clearly.
 """
 
+import json
 import os
 
 import pytest
@@ -222,6 +223,27 @@ def test_eval_out_draws_spread_images_with_truths(weights, toy, tmp_path, capsys
     miss = example_grid([(s.rgb, [turned], s.grasps)], "t", cols=1)[caption]
     assert count(hit, TRUTH_BGR) > count(miss, TRUTH_BGR) + 20          # "top-1 correct" in green
     assert count(miss, JAW_BGR) > count(hit, JAW_BGR) + 20              # "top-1 wrong" in red
+
+
+def test_eval_spread_sample_and_decoding_options(weights, toy, tmp_path, capsys):
+    # --max-images 2 --spread: images spread over the part (those of train --val-images 2), not the first 2
+    from perception.datasets import open_dataset
+    from perception.evaluate import spread_indices
+    ds = open_dataset(toy, "ours", "image", "all")
+    base = ["--weights", str(weights), "--data", str(toy), "--split", "image", "--part", "all", "--max-images", "2"]
+    truths = {}
+    for extra in ([], ["--spread", "--null-rule", "total", "--null-fallback", "3"]):
+        out = tmp_path / ("spread" if extra else "first")
+        assert evaluate.main(base + extra + ["--out", str(out), "--examples", "0"]) == 0
+        res = json.loads((out / "eval.json").read_text())
+        truths[bool(extra)] = res["ground_truths"]
+        assert res["spread"] is bool(extra) and res["images"] == 2
+    assert truths[False] == sum(len(ds[i].grasps) for i in (0, 1))
+    assert truths[True] == sum(len(ds[i].grasps) for i in spread_indices(len(ds), 2))
+    assert res["null_rule"] == "total" and res["null_fallback"] == 3
+    one_line_error(capsys, evaluate.main(base[:-2] + ["--spread"]), "--spread", "pass --max-images")
+    one_line_error(capsys, evaluate.main(["--weights", "ggcnn", "--data", str(toy), "--null-fallback", "1"]),
+                   "--null-fallback", "peer network")
 
 
 def test_eval_missing_weights(capsys, toy, tmp_path):

@@ -7,7 +7,9 @@ Top-1 accuracy at Jaccard 0.25 .. 0.40, miss rate vs false positives per image, 
 train --model ggcnn|grconvnet``, docs/peers.md): the kind is read from the file. With ``--out``:
 ``eval.json``, ``miss_rate_vs_fppi.png`` and ``examples.png`` (``--examples`` test images spread
 over the split with their top-3 detections and ground truth: the same images for every detector)
-there, each written atomically once the evaluation is done. Bad input (a missing data directory, a missing,
+there, each written atomically once the evaluation is done. ``--max-images N --spread`` evaluates N
+images spread evenly over the part (the sample of ``train --val-images N``) instead of the first N;
+``--null-rule`` / ``--null-fallback`` change the decoding of the checkpoint. Bad input (a missing data directory, a missing,
 truncated or tampered checkpoint, a file where OUT should be) is one line and exit status 2,
 before anything is written.
 """
@@ -41,7 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="object", choices=("object", "image", "imagesets"))
     p.add_argument("--part", default="test", choices=("test", "train", "all"))
     p.add_argument("--object-map", default=None, help="Cornell: image -> object id mapping file (z.txt)")
-    p.add_argument("--max-images", type=positive_int, default=None)
+    p.add_argument("--max-images", type=positive_int, default=None,
+                   help="evaluate this many images: the first ones, or with --spread spread evenly over the part")
+    p.add_argument("--spread", action="store_true",
+                   help="with --max-images N: N images spread evenly over the part (the sample of train "
+                        "--val-images N), not the first N")
     p.add_argument("--out", default=None, help="directory for eval.json, miss_rate_vs_fppi.png, examples.png")
     p.add_argument("--examples", type=non_negative_int, default=8,
                    help="with --out: draw this many test images with their detections (examples.png)")
@@ -49,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--null-rule", default=None, choices=("best", "total"),
                    help="decoding: reject a proposal when null is its best class (best, the paper's) or "
                         "when p(null) > 1/2 (total); default: the checkpoint's")
+    p.add_argument("--null-fallback", type=non_negative_int, default=None, metavar="N",
+                   help="decoding: where the null rule rejects every proposal, keep the N least-null ones "
+                        "(0: none, the paper's); default: the checkpoint's")
     return p
 
 
@@ -66,19 +75,24 @@ def main(argv: list[str]) -> int:
         )
 
         dataset_args(args.data, args.object_map)
+        if args.spread and not args.max_images:
+            raise UsageError("--spread: spreads the --max-images N evaluated images over the part: pass --max-images")
+        decoding = {k: v for k, v in (("null_rule", args.null_rule), ("null_fallback", args.null_fallback))
+                    if v is not None}
         out = output_dir(args.out) if args.out else None
         weights = resolve_peer_weights(args.weights)     # also "ggcnn" / "grconvnet" (models/detector/)
         if args.weights is not None:
             existing_file(weights, "weights file")
         try:
             if is_map_checkpoint(weights):       # GG-CNN / GR-ConvNet (perception/peers)
-                if args.null_rule:
-                    raise UsageError(f"--null-rule: {weights} is a peer network (no null class); "
+                if decoding:
+                    option = "--" + next(iter(decoding)).replace("_", "-")
+                    raise UsageError(f"{option}: {weights} is a peer network (no null class); "
                                      "the option is our detector's")
                 det = MapDetector.from_pretrained(weights, num_threads=args.threads)
             else:
                 det = Detector.from_pretrained(weights, num_threads=args.threads,
-                                               overrides={"null_rule": args.null_rule} if args.null_rule else None)
+                                               overrides=decoding or None)
         except CheckpointError as e:
             raise UsageError(str(e).splitlines()[0]) from None
         if args.format == "cornell-aug" and det.cfg.input_mode != "rgb":
@@ -91,11 +105,15 @@ def main(argv: list[str]) -> int:
         except ValueError as e:  # a bad manifest, split or object map
             msg = str(e).splitlines()[0] if str(e) else type(e).__name__
             raise UsageError(msg if str(args.data) in msg else f"{args.data}: {msg}") from None
+        if args.spread:
+            from perception.validation import Strided
+            ds = Strided(ds, args.max_images)
         print(f"evaluating {det.cfg.name} detector on {len(ds)} {args.split}-wise {args.part} images of {args.data}")
         res = evaluate(det, ds, args.max_images)
         res.update({"weights": str(args.weights or "models/detector/default.pt"), "data": str(args.data),
                     "format": args.format, "split": args.split, "part": args.part, "preset": det.cfg.name,
-                    "null_rule": getattr(det.cfg, "null_rule", None)})
+                    "null_rule": getattr(det.cfg, "null_rule", None),
+                    "null_fallback": getattr(det.cfg, "null_fallback", None), "spread": args.spread})
         title = f"{det.cfg.name} detector, {args.split}-wise {args.part} split"
         report(res, Path(out) if out else None, title)
         if out and args.examples:
