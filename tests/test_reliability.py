@@ -162,9 +162,11 @@ CRASHY = textwrap.dedent("""
 """)
 
 
-def _run_pool(tmp_path, body: str, timeout: float = 45.0) -> dict:
+def _run_pool(tmp_path, body: str, timeout: float = 120.0) -> dict:
     """``body`` in a fresh interpreter (its own session: a hung pool and its workers are killed
-    at ``timeout``); returns the JSON it prints last."""
+    at ``timeout``); returns the JSON it prints last. The timeout only has to tell a hang from a
+    slow start: every worker imports ``station`` (torchvision first, 3-6 s idle), and on 2 cores
+    shared with two trainings and a clearing run one pool of these took 24-38 s (2026-12-21)."""
     (tmp_path / "crashy.py").write_text(CRASHY)
     script = "import json, sys\nimport crashy\nfrom station.runtime import jobs\n" + textwrap.dedent(body)
     env = _env()
@@ -188,7 +190,7 @@ def test_a_dead_worker_never_hangs_the_pool(tmp_path):
             print(json.dumps({"raised": None, "out": out}))
         except Exception as e:
             print(json.dumps({"raised": type(e).__name__, "message": str(e)}))
-    """, timeout=30)
+    """)
     assert res["raised"] == "JobLostError", res
     assert "job 1" in res["message"] and "SIGSEGV" in res["message"]
 
@@ -200,7 +202,7 @@ def test_dead_and_hung_jobs_are_recorded_and_the_rest_run(tmp_path):
                                   failures="yield", job_timeout_s=5.0):
             out[i] = r if isinstance(r, str) else {"kind": r.kind, "message": r.message}
         print(json.dumps(out))
-    """, timeout=45)
+    """)
     assert [res[k] for k in ("0", "2", "5")] == ["a", "b", "c"]
     assert res["1"]["kind"] == "error" and "SIGSEGV" in res["1"]["message"]
     assert res["3"]["kind"] == "error" and "SIGKILL" in res["3"]["message"]
