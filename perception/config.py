@@ -165,7 +165,6 @@ def get_config(preset: str = "default", **overrides) -> DetectorConfig:
     return cfg.replace(**overrides) if overrides else cfg
 
 
-
 _OPTIONAL = ("crop_xywh", "backbone_checkpoint")   # the fields typed ``X | None``
 
 
