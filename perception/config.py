@@ -165,9 +165,6 @@ def get_config(preset: str = "default", **overrides) -> DetectorConfig:
     return cfg.replace(**overrides) if overrides else cfg
 
 
-_OPTIONAL = ("crop_xywh", "backbone_checkpoint")   # the fields typed ``X | None``
-
-
 def parse_override(text: str) -> tuple[str, object]:
     """``"FIELD=VALUE"`` -> ``(field, value)``, typed like the default preset's value: a comma list
     for a tuple (``backbone_widths=16,24,32,64,96``), ``none`` for an optional field. For training
@@ -178,7 +175,8 @@ def parse_override(text: str) -> tuple[str, object]:
     if not sep or name not in fields:
         raise ValueError(f"{text!r}: expected FIELD=VALUE, FIELD one of {', '.join(fields)}")
     default = getattr(PRESETS["default"], name)
-    if name in _OPTIONAL and raw.lower() == "none":
+    optional = "None" in str(DetectorConfig.__dataclass_fields__[name].type)     # typed ``X | None``
+    if optional and raw.lower() == "none":
         return name, None
     if default is None:
         return name, raw

@@ -197,17 +197,20 @@ def model_config(opts: TrainOptions, state: dict | None) -> DetectorConfig:
     """The network to train: the resumed checkpoint's, else the preset with the overrides."""
     if state is not None:
         return DetectorConfig.from_dict(state["config"])
-    overrides = {}
-    if opts.input_mode:
-        overrides["input_mode"] = opts.input_mode
-    if opts.backbone_checkpoint:
-        overrides["backbone_checkpoint"] = opts.backbone_checkpoint
-    if opts.input_size:
-        overrides["input_size"] = opts.input_size
-    overrides.update(parse_override(text) for text in opts.config_set)
+    overrides = config_overrides(opts)
     if opts.init:
         return init_config(opts.init).replace(**overrides)
     return get_config(opts.preset, **overrides)
+
+
+def config_overrides(opts) -> dict:
+    """The fields of the preset that ``opts`` (TrainOptions, or the command's parsed arguments)
+    change: ``input_mode``, ``backbone_checkpoint``, ``input_size`` and each ``config_set`` entry.
+    ValueError for a bad ``FIELD=VALUE``."""
+    overrides = {k: getattr(opts, k) for k in ("input_mode", "backbone_checkpoint", "input_size")
+                 if getattr(opts, k)}
+    overrides.update(parse_override(text) for text in opts.config_set)
+    return overrides
 
 
 def init_config(init: str | Path) -> DetectorConfig:

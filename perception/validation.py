@@ -16,6 +16,8 @@ from typing import Callable, Sequence
 
 import torch
 
+from perception.evaluate import spread_indices
+
 VAL_FIELDS = ["step", "epoch", "elapsed_s", "images", "top1_j0.25", "top1_j0.40", "miss_rate_at_1fppi",
               "eval_s"]
 
@@ -24,8 +26,6 @@ class Strided(Sequence):
     """``count`` samples of ``dataset`` spread evenly over it (all of them if it has fewer)."""
 
     def __init__(self, dataset: Sequence, count: int):
-        from perception.evaluate import spread_indices
-
         self.dataset = dataset
         self.index = spread_indices(len(dataset), count)
         self.object_names = getattr(dataset, "object_names", {}) or {}

@@ -38,8 +38,7 @@ class BasicBlock(nn.Module):
 class ResNetLite(nn.Module):
     def __init__(self, in_channels: int, widths: tuple[int, ...], blocks: tuple[int, ...]):
         super().__init__()
-        if len(widths) != 5 or len(blocks) != 5:
-            raise ValueError("resnet_lite needs 5 stage widths and block counts")
+        # 5 stage widths and 5 block counts: DetectorConfig.__post_init__ checks them
         w0 = widths[0]
         self.stem = nn.Sequential(nn.Conv2d(in_channels, w0, 3, 2, 1, bias=False), nn.BatchNorm2d(w0),
                                   nn.ReLU(inplace=True))

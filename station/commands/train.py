@@ -181,14 +181,13 @@ def main(argv: list[str]) -> int:
 def _check_config(args) -> str:
     """The preset with ``--input-mode`` / ``--input-size`` / ``--set`` applied must be a network;
     its input mode. ``--set`` builds a new network, so a resumed run (its own config) refuses it."""
-    from perception.config import get_config, parse_override
+    from perception.config import get_config
+    from perception.train import config_overrides
 
-    overrides = {k: v for k, v in (("input_mode", args.input_mode), ("input_size", args.input_size)) if v}
     if args.config_set and args.resume:
         raise UsageError("--set: --resume continues OUT/last.pt with its own network; --set starts a new one")
     try:
-        overrides.update(parse_override(text) for text in args.config_set)
-        return get_config(args.preset, **overrides).input_mode
+        return get_config(args.preset, **config_overrides(args)).input_mode
     except (TypeError, ValueError) as e:
         raise UsageError(f"--set: {e}") from None
 
