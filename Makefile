@@ -1,24 +1,18 @@
 # Two commands on a fresh machine: `make demo` (set up + headless pick trials), `make test`.
-PYTHON ?= python3.11
+# Python 3.11-3.13: the first one found, or PYTHON=python3.12 make test (tools/ensure_venv.sh).
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed
+export PYTHON
 
 .PHONY: demo test setup clean
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[dev]"
-	$(PY) -m ipykernel install --sys-prefix --name grasp-station --display-name "grasp-station"
-	touch $(STAMP)
+setup:
+	@./tools/ensure_venv.sh
 
-setup: $(STAMP)
-
-demo: $(STAMP)
+demo: setup
 	$(VENV)/bin/grasp-station pick
 
-test: $(STAMP)
+test: setup
 	$(PY) -m pytest
 
 clean:

@@ -238,7 +238,8 @@ def build_training(cfg: DetectorConfig, opts: TrainOptions,
                    device: torch.device) -> tuple[torch.nn.Module, torch.optim.Optimizer]:
     from perception.model import build_model
 
-    model = build_model(cfg).to(device)
+    # ImageNet weights only where nothing replaces them (a resumed or --init run brings its own)
+    model = build_model(cfg, pretrained=not (opts.resume or opts.init)).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
     return model, opt
 
@@ -637,8 +638,11 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
     plot_training_log(out / "log.csv", out / "training_curves.png", f"{cfg.name}: {opts.data}")
 
     det = net.inference(model.cpu().eval(), cfg, opts.threads)
-    det.save(out / "model.pt", half=True, meta={"steps": step, "train_wall_s": wall,
-                                                "train_images": data.n, "command": command})
+    meta = {"steps": step, "train_wall_s": wall, "train_images": data.n, "command": command, "init": opts.init}
+    if getattr(cfg, "pretrained", "none") == "imagenet":     # the peers' configs have no such field
+        from perception.model.efficientnet_lite import LITE0_IMAGENET
+        meta["pretrained"] = LITE0_IMAGENET.record()
+    det.save(out / "model.pt", half=True, meta=meta)
     summary = {**run_info, "steps": step, "epochs": step / data.steps_per_epoch, "wall_s": wall}
     if not opts.no_eval:
         res = evaluate_held_out(opts, cfg, out / "model.pt", out, net.load_detector)

@@ -113,13 +113,13 @@ class C4BoxHead(nn.Module):
 
 
 class GraspRCNN(nn.Module):
-    def __init__(self, cfg: DetectorConfig):
+    def __init__(self, cfg: DetectorConfig, pretrained: bool = False):
         super().__init__()
         self.cfg = cfg
         n = cfg.in_channels
         self.register_buffer("pixel_mean", torch.tensor(cfg.pixel_mean[:n]).view(1, n, 1, 1) * 255.0)
         self.register_buffer("pixel_std", torch.tensor(cfg.pixel_std[:n]).view(1, n, 1, 1) * 255.0)
-        self.backbone, channels, layer4, head_channels = build_backbone(cfg)
+        self.backbone, channels, layer4, head_channels = build_backbone(cfg, pretrained)
 
         anchors = AnchorGenerator(sizes=(tuple(cfg.anchor_sizes),), aspect_ratios=(tuple(cfg.aspect_ratios),))
         self.rpn = RegionProposalNetwork(
@@ -222,5 +222,7 @@ class GraspRCNN(nn.Module):
         return [{"boxes": b, "labels": lab, "scores": s} for b, s, lab in zip(boxes, scores, labels)]
 
 
-def build_model(cfg: DetectorConfig) -> GraspRCNN:
-    return GraspRCNN(cfg)
+def build_model(cfg: DetectorConfig, pretrained: bool = False) -> GraspRCNN:
+    """The network of ``cfg``; ``pretrained``: its backbone from the ImageNet weights the config names
+    (for a new training run)."""
+    return GraspRCNN(cfg, pretrained)

@@ -48,8 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="our detector (default), or a peer: GG-CNN, GR-ConvNet (docs/peers.md)")
     p.add_argument("--format", default="ours", choices=("ours", "cornell", "ivalab", "cornell-aug"),
                    help="dataset layout (docs/dataset_format.md); cornell-aug is RGB only")
-    p.add_argument("--preset", default=None, choices=("default", "paper"),
-                   help="our detector's preset (default: default)")
+    p.add_argument("--preset", default=None, choices=("default", "paper", "lite0_rgb", "lite0_rgd"),
+                   help="our detector's preset (default: default; lite0_rgb / lite0_rgd: EfficientNet-Lite0 "
+                        "from ImageNet weights, RGB for real images / RG-D for the station)")
     p.add_argument("--input-mode", default=None, choices=("rgd", "rgb", "rgbd", "depth"),
                    help="override the preset's input (ablation); depth: the peers only "
                         "(ggcnn: depth; grconvnet: rgbd, depth or rgb)")
@@ -111,6 +112,7 @@ def main(argv: list[str]) -> int:
         import torch
 
         from perception.detector import CheckpointError
+        from perception.model.efficientnet_lite import PretrainedWeightsError
         from perception.train import TrainingInputError, TrainOptions, train
 
         dataset_args(args.data, args.object_map)
@@ -171,7 +173,7 @@ def main(argv: list[str]) -> int:
         opts = TrainOptions(**vars(args))
         try:
             train(opts, command=" ".join([PROG, *argv]))
-        except (CheckpointError, TrainingInputError) as e:
+        except (CheckpointError, TrainingInputError, PretrainedWeightsError) as e:
             raise UsageError(str(e).splitlines()[0]) from None
         return 0
 
