@@ -41,6 +41,8 @@ UNITS_M = {"mm": 0.001, "m": 1.0}
 class CameraProfileError(ValueError):
     """A camera profile that cannot be read or makes no sense (the message names file and field)."""
 
+    bad_input = True    # the command line prints it as one line, exit status 2
+
 
 # ---- rotations ----------------------------------------------------------------------------------
 def rpy_to_rotation(rpy_rad) -> np.ndarray:

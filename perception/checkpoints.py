@@ -19,6 +19,8 @@ import torch
 class CheckpointError(ValueError):
     """A weights file that is unreadable, unsafe, or of another format, version or preset."""
 
+    bad_input = True    # the command line prints it as one line, exit status 2
+
 
 def safe_load(p: Path) -> object:
     """``torch.load(weights_only=True)``: tensors and plain containers only, no code runs.

@@ -38,6 +38,8 @@ TRUTH_BGR = (0, 200, 0)        # green: ground truth
 class ImageReadError(ValueError):
     """An image or depth file that exists but cannot be decoded (or has the wrong layout)."""
 
+    bad_input = True    # the command line prints it as one line, exit status 2
+
 
 def _decode(path: Path, flags: int) -> np.ndarray | None:
     # np.fromfile + imdecode: a missing file is a Python FileNotFoundError, an undecodable one

@@ -45,22 +45,10 @@ from perception.preprocess import (
     transform_grasp,
 )
 from perception.reporting import atomic_path
+from perception.weights import DEFAULT_WEIGHTS, resolve_weights  # the shipped names: perception/weights.py
 
 CHECKPOINT_FORMAT = "grasp-station-detector"
 CHECKPOINT_VERSION = 1
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "detector" / "default.pt"
-
-
-def resolve_weights(spec: str | Path | None) -> Path:
-    """A checkpoint path, or the name of a shipped checkpoint (``default`` ->
-    models/detector/default.pt); None: the default weights."""
-    if spec is None:
-        return DEFAULT_WEIGHTS
-    p = Path(spec)
-    shipped = DEFAULT_WEIGHTS.parent / f"{spec}.pt"
-    if not p.exists() and p.name == str(spec) and shipped.is_file():
-        return shipped
-    return p
 
 
 def _set_threads(n: int | None) -> None:

@@ -29,6 +29,8 @@ from perception.grasp import Grasp
 class InputError(ValueError):
     """A detector input with the wrong shape, type or values."""
 
+    bad_input = True    # the command line prints it as one line, exit status 2
+
 
 # ---- validation ---------------------------------------------------------------------------------
 def validate_rgb(rgb) -> np.ndarray:

@@ -37,8 +37,15 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as e:          # say the user's path, not the temporary one
+        if e.filename is not None and Path(e.filename) == tmp and e.errno is not None:
+            raise type(e)(e.errno, e.strerror, str(path)) from None
+        raise
     finally:
-        tmp.unlink(missing_ok=True)
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
 
 
 def write_text(path: str | Path, text: str) -> None:
@@ -79,6 +86,11 @@ def write_json(path: str | Path, payload: dict, compact: bool = False) -> None:
     text = (json.dumps(payload, separators=(",", ":"), default=float) if compact
             else json.dumps(payload, indent=2))
     write_text(path, text)
+
+
+def plural(n: int, word: str, many: str | None = None) -> str:
+    """'1 object', '2 objects', '0 trials' (``many``: an irregular plural)."""
+    return f"{n} {word if n == 1 else (many or word + 's')}"
 
 
 def _fmt(v) -> str:

@@ -4,12 +4,13 @@ A grasp source turns an ``Observation`` (what the camera saw) into a ranked list
 (``perception.grasp.Grasp``, best first). The trial driver and the closed-loop detector system only
 see this interface, so sources are interchangeable.
 
-Sources are registered by name with a factory ``(**options) -> GraspSource``. This module
-registers the ones that need nothing above planning (``geometric``: antipodal sampling on the depth
-point cloud, ``static``: a fixed list); higher layers register their own (the station adds the
-learned ``detector`` and the ground-truth ``oracle``) with ``register_source``. Options a harness
-may pass: ``gripper``, ``seed``, ``table_z`` and source-specific keywords (e.g. ``weights``);
-factories accept and ignore options they do not know (``**_``).
+Planning holds the interface and the sources that need nothing above it (``geometric``: antipodal
+sampling on the depth point cloud, planning/geometric.py; ``static``: a fixed list, below). Sources
+are built by name at the composition root, from its explicit table of names and factories
+``(**options) -> GraspSource`` (the station's, beside the learned detector and the ground-truth
+oracle); nothing registers itself on import. Options a harness may pass: ``gripper``, ``seed``,
+``table_z`` and source-specific keywords (e.g. ``weights``); factories accept and ignore options
+they do not know (``**_``).
 
 Ground truth: a source that needs the simulator's ground truth (the oracle, label checks) says so
 with ``needs_ground_truth = True``; only then does the harness fill ``observation.ground_truth``.
@@ -21,11 +22,9 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from perception.grasp import Grasp
-from planning.geometric import GeometricGraspSource
 from planning.observation import GraspSource, Observation
 
-__all__ = ["GraspSource", "Observation", "StaticGraspSource", "make_source", "needs_ground_truth",
-           "register_source", "source_names"]
+__all__ = ["Factory", "GraspSource", "Observation", "StaticGraspSource", "needs_ground_truth"]
 
 
 class StaticGraspSource:
@@ -40,30 +39,7 @@ class StaticGraspSource:
         return sorted(self._grasps, key=lambda g: -g.score)
 
 
-Factory = Callable[..., GraspSource]
-
-
-_REGISTRY: dict[str, Factory] = {"geometric": GeometricGraspSource, "static": StaticGraspSource}
-
-
-def register_source(name: str, factory: Factory, replace: bool = False) -> None:
-    """Add a grasp source under ``name`` (a callable returning a GraspSource)."""
-    if not callable(factory):
-        raise TypeError(f"grasp source {name!r}: the factory must be callable")
-    if name in _REGISTRY and not replace and _REGISTRY[name] is not factory:
-        raise ValueError(f"grasp source {name!r} is already registered")
-    _REGISTRY[name] = factory
-
-
-def source_names() -> list[str]:
-    return sorted(_REGISTRY)
-
-
-def make_source(name: str, **options) -> GraspSource:
-    """Instantiate a registered grasp source."""
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown grasp source {name!r}; choose from {source_names()}")
-    return _REGISTRY[name](**options)
+Factory = Callable[..., GraspSource]     # (**options) -> GraspSource: an entry of a table of sources
 
 
 def needs_ground_truth(source: Any) -> bool:

@@ -60,12 +60,12 @@ from pydrake.multibody.tree import FixedOffsetFrame, JacobianWrtVariable
 from pydrake.solvers import Solve
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
+from perception import MODELS_DIR
 from planning.backprojection import GraspPose, as_pose_matrix
 from planning.gripper import WSG50, GripperGeometry
 
-MODELS = Path(__file__).resolve().parents[1] / "models"
-IIWA_SDF = MODELS / "iiwa14.sdf"
-WSG_SDF = MODELS / "wsg50.sdf"
+IIWA_SDF = MODELS_DIR / "iiwa14.sdf"
+WSG_SDF = MODELS_DIR / "wsg50.sdf"
 # The arm's home pose (the one definition): gripper pointing down at about (0.25, 0, 0.55), elbow
 # behind the base; the whole arm stays at x_W < 0.3, outside the camera's view of the workspace.
 IIWA_HOME_Q = (0.0, -0.433, 0.0, -1.881, 0.0, 1.566, 0.0)

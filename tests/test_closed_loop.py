@@ -100,9 +100,8 @@ def test_detector_runs_only_when_a_capture_is_requested(box_scene):
     assert det.history(det.GetMyContextFromRoot(diagram.CreateDefaultContext())) == ()
 
 
-def test_detector_source_registered_and_loads_a_checkpoint(tmp_path):
-    import planning.grasp_source as gs
-    import station.loop.sources  # noqa: F401
+def test_detector_source_built_by_name_loads_a_checkpoint(tmp_path):
+    import station.loop.sources as gs
     from perception.detector import Detector
     from station.loop.detector_source import DetectorGraspSource
 
@@ -132,7 +131,7 @@ def stapler_loop():
 
 @pytest.mark.slow
 def test_closed_loop_oracle_pick_succeeds(stapler_loop):
-    from planning.grasp_source import make_source
+    from station.loop.sources import make_source
     from station.trials.driver import run_trial
 
     r = run_trial(stapler_loop, make_source("oracle"), 0, trial=0, seed=0)

@@ -11,7 +11,7 @@ from perception.camera import CameraIntrinsics, look_at
 from perception.grasp import Grasp
 from planning.backprojection import backproject_grasp
 from planning.geometric import GeometricGraspSource
-from planning.grasp_source import GraspSource, Observation, make_source
+from planning.grasp_source import GraspSource, Observation
 from planning.gripper import WSG50
 
 INTR = CameraIntrinsics()
@@ -207,7 +207,9 @@ def test_estimates_a_raised_table_itself():
     assert gp.position[2] - WSG50.tip_depth_m > z
 
 
-def test_registered_as_a_grasp_source():
+def test_built_by_name_as_a_grasp_source():
+    from station.loop.sources import make_source
+
     src = make_source("geometric", seed=1, gripper=WSG50, table_z=0.0)
     assert isinstance(src, GeometricGraspSource) and isinstance(src, GraspSource)
     assert src.name == "geometric" and src.seed == 1

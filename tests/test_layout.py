@@ -6,6 +6,10 @@ Layers, lowest first: ``perception`` (the detector; nothing of the project) -> `
 packages on the same rank (``data``, ``loop``) may not import each other. Lazy imports inside
 functions count, and so do dotted or slashed module names in strings (a registry entry naming a
 higher layer is an upward dependency too).
+
+Also: no module imports another only for its side effects (a name imported and never used, with
+an allow-list of real needs), and only perception/__init__.py and perception/weights.py spell the
+models folder or a shipped weights file (everyone else resolves a name through them).
 """
 
 from __future__ import annotations
@@ -134,3 +138,139 @@ def test_the_rules_catch_violations():
     assert _allowed("station.trials.driver", "station.loop.pick_fsm")
     assert _allowed("station.loop.selector", "station.loop.detector_system")
     assert not _allowed("planning.geometric", "station.labeller")   # a name nothing defines
+
+
+# ---- no import for its side effects ------------------------------------------------------------
+# (module, imported name) pairs that stay although the module never uses the name, and why. Every
+# entry must still be needed (a stale one fails too).
+SIDE_EFFECT_IMPORTS = {
+    ("station", "torchvision"): "import order: torchvision before Drake's VTK renderer (segfault)",
+    ("station.loop.detector_system", "perception.detector"): "import order: torch._dynamo before "
+                                                              "any render (segfault)",
+    ("perception.onnx_backend", "onnxruntime"): "is the optional dependency installed?",
+    ("perception.onnx_backend", "onnx"): "is the optional dependency installed?",
+    ("perception.onnx_backend", "onnxscript"): "is the optional dependency installed?",
+    ("station.commands.export_onnx", "onnxruntime"): "is the optional dependency installed?",
+    ("station.data.files", "perception.reporting.write_text"): "re-exported (files.write_text)",
+}
+
+
+def _dotted(node: ast.AST) -> str | None:
+    parts = []
+    while isinstance(node, ast.Attribute):
+        parts.append(node.attr)
+        node = node.value
+    if not isinstance(node, ast.Name):
+        return None
+    return ".".join([node.id, *reversed(parts)])
+
+
+def _used_names(scope: ast.AST) -> set[str]:
+    """Every name and dotted prefix read in ``scope`` (``a.b.c`` -> a, a.b, a.b.c), and the strings
+    of an ``__all__`` list."""
+    used: set[str] = set()
+    for node in ast.walk(scope):
+        if isinstance(node, (ast.Name, ast.Attribute)) and (d := _dotted(node)):
+            parts = d.split(".")
+            used |= {".".join(parts[:i]) for i in range(1, len(parts) + 1)}
+        elif isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__"
+                                                  for t in node.targets):
+            used |= {c.value for c in ast.walk(node.value) if isinstance(c, ast.Constant)}
+    return used
+
+
+def _unused_imports(path: Path) -> set[str]:
+    """The names a module imports and never uses: a module-level import anywhere in the module, one
+    inside a function in that function (``import a.b`` must use ``a.b``, not only ``a``). A
+    ``# noqa: F401`` does not hide one; names in ``__all__`` are used."""
+    tree = ast.parse(path.read_text(), str(path))
+    scopes: dict[ast.AST, ast.AST] = {}              # import node -> its innermost function (or module)
+
+    def visit(node: ast.AST, scope: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.Import, ast.ImportFrom)):
+                scopes[child] = scope
+            visit(child, child if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)) else scope)
+
+    visit(tree, tree)
+    used = {scope: _used_names(scope) for scope in set(scopes.values())}
+    out: set[str] = set()
+    for node, scope in scopes.items():
+        if isinstance(node, ast.Import):
+            pairs = [(a.asname or a.name, a.name) for a in node.names]
+        elif node.module != "__future__":
+            pairs = [(a.asname or a.name, f"{node.module}.{a.name}") for a in node.names]
+        else:
+            continue
+        out |= {full for bound, full in pairs if bound not in used[scope]}
+    return out
+
+
+def test_no_module_imports_another_only_for_its_side_effects():
+    mods, _ = _edges()
+    found = {(name, imp) for name, path in mods.items() for imp in _unused_imports(path)}
+    bad = sorted(found - set(SIDE_EFFECT_IMPORTS))
+    assert not bad, "imported and never used (build it explicitly, or use the name):\n" + "\n".join(
+        f"{m}: {i}" for m, i in bad)
+    stale = sorted(set(SIDE_EFFECT_IMPORTS) - found)
+    assert not stale, f"allow-list entries no longer needed: {stale}"
+
+
+def test_the_side_effect_check_catches_one(tmp_path):
+    p = tmp_path / "m.py"
+    p.write_text("import station.loop.sources\nimport os  # noqa: F401\nfrom station import cli\n"
+                 "import planning.motion\nx = planning.motion.IIWA_SDF\n__all__ = ['cli']\n"
+                 "import sys\ndef f():\n    import sys, json\n    return sys.argv\n"
+                 "def g():\n    import numpy as np  # noqa: F401\n    return sys.path\n")
+    assert _unused_imports(p) == {"station.loop.sources", "os", "json", "numpy"}
+
+
+# ---- one resolver for the shipped weights, one models folder -----------------------------------
+# The only modules that may spell the models folder or a shipped weights file: perception/__init__.py
+# (MODELS_DIR) and perception/weights.py (WEIGHTS_DIR, the SHIPPED table, resolve_weights).
+PATH_OWNERS = {"perception", "perception.weights"}
+
+
+def _path_spelling(path: Path) -> list[str]:
+    """Path joins that build the models folder or a weights file by name: ``X / "models"``,
+    ``X / "detector"``, ``X / f"{name}.pt"``, ``X / "<shipped name>.pt"``."""
+    from perception.weights import SHIPPED
+
+    def tail(node: ast.AST) -> str | None:
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            return node.value
+        if isinstance(node, ast.JoinedStr):
+            last = node.values[-1] if node.values else None
+            return "{}" + last.value if isinstance(last, ast.Constant) else "{}"
+        return None
+
+    shipped = {f"{n}.pt" for n in SHIPPED}
+    bad = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div):
+            for side in (node.left, node.right):
+                s = tail(side)
+                if s is not None and (s in ("models", "detector") or s in shipped
+                                      or (s.startswith("{}") and s.endswith(".pt"))):
+                    bad.append(f"line {node.lineno}: {ast.unparse(node)}")
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "Path":
+            s = tail(node.args[0]) if node.args else None
+            if s is not None and ("models/" in s or s.split("/")[-1] in shipped):
+                bad.append(f"line {node.lineno}: {ast.unparse(node)}")
+    return bad
+
+
+def test_each_shipped_weights_name_resolves_in_one_place():
+    mods, _ = _edges()
+    bad = [f"{name} {b}" for name, path in mods.items() if name not in PATH_OWNERS
+           for b in _path_spelling(path)]
+    assert not bad, ("the models folder or a weights file built by hand (use perception.MODELS_DIR, "
+                     "perception.weights.resolve_weights / SHIPPED):\n" + "\n".join(bad))
+
+
+def test_the_path_check_catches_one(tmp_path):
+    p = tmp_path / "m.py"
+    p.write_text("from pathlib import Path\nA = Path(__file__).parents[1] / 'models'\n"
+                 "B = A / 'detector' / f'{x}.pt'\nC = Path('models/detector/ggcnn.pt')\n"
+                 "D = out / 'model.pt'\n")
+    assert len(_path_spelling(p)) == 4

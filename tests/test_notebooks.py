@@ -31,7 +31,7 @@ def test_notebook_runs(path, monkeypatch, tmp_path):
     monkeypatch.setenv("GRASP_STATION_NB_FAST", "1")
     monkeypatch.setenv("GRASP_STATION_NB_MESHCAT", os.environ.get("GRASP_STATION_NB_MESHCAT", "1"))
     monkeypatch.setenv("MPLBACKEND", "Agg")
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    monkeypatch.delenv("PYTHONPATH", raising=False)      # the notebooks import the installed package
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=TIMEOUT_S, kernel_name=_kernel_name(),
                                      resources={"metadata": {"path": str(ROOT / "notebooks")}})
@@ -44,3 +44,15 @@ def test_notebook_runs(path, monkeypatch, tmp_path):
 def test_there_are_notebooks():
     names = {p.name for p in NOTEBOOKS}
     assert {"01_detector.ipynb", "02_station_pick.ipynb", "03_trial_replay.ipynb"} <= names
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebooks_import_the_installed_package(path):
+    """No notebook edits sys.path or changes directory: they run wherever Jupyter starts them, on
+    the installed package, and take the paths they need from it (perception.MODELS_DIR)."""
+    import json
+
+    code = "\n".join("".join(c["source"]) for c in json.loads(path.read_text())["cells"]
+                     if c["cell_type"] == "code")
+    for banned in ("sys.path", "os.chdir", "chdir(", "Path.cwd()"):
+        assert banned not in code, f"{path.name}: {banned}"

@@ -206,7 +206,10 @@ def test_user_mesh_not_watertight_uses_hull(tmp_path, cache, caplog):
     assert o.mass_kg == pytest.approx(1000.0 * 0.05 * 0.04 * 0.03, rel=1e-3)
     assert any("convex hull" in n for n in o.notes)
     (rec,) = [r for r in caplog.records if "mass" in r.getMessage()]
-    assert rec.levelno == logging.WARNING and "not watertight" in rec.getMessage()
+    # a log line at INFO (a library never prints: spawned workers would say it once each); the
+    # user hears it from the spec's notices, which the command line says once per run
+    assert rec.levelno == logging.INFO and "not watertight" in rec.getMessage()
+    assert any("not watertight" in n for n in o.notices)
 
 
 def _seamed_obj(path, lid: bool):
@@ -244,7 +247,8 @@ def test_user_mesh_with_texture_seams_parses_and_renders(tmp_path, cache, caplog
     else:                                     # a can without its lid: hull volume, warned
         assert not o.visual_mesh.is_watertight
         assert o.mass_kg == pytest.approx(1000.0 * can.volume, rel=1e-6)
-        assert "convex hull" in rec.getMessage() and rec.levelno == logging.WARNING
+        assert "convex hull" in rec.getMessage() and rec.levelno == logging.INFO
+        assert any("not watertight" in n for n in o.notices)
     d = write_object_sdf(o, cache_dir=cache)
     obj = (d / "visual.obj").read_text()
     assert obj.count("\nvn ") == obj.count("\nv ")

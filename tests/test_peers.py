@@ -23,17 +23,13 @@ from perception.datasets import open_dataset
 from perception.datasets.toy import write_toy_dataset
 from perception.detector import DEFAULT_WEIGHTS
 from perception.grasp import Grasp, angle_difference_deg
-from perception.peers import (
-    MapDetector,
-    get_peer_config,
-    load_map_detector,
-    resolve_peer_weights,
-)
+from perception.peers import MapDetector, get_peer_config, load_map_detector
 from perception.peers.config import build_network
 from perception.peers.maps import decode_maps, find_peaks, render_maps
 from perception.peers.train import train_peer
 from perception.preprocess import InputError, base_transform, transform_grasp
 from perception.train import TrainingInputError, TrainOptions
+from perception.weights import resolve_weights
 from station.commands import bench_detector, evaluate, train
 
 torch.set_num_threads(1)
@@ -230,7 +226,7 @@ def test_checkpoint_round_trip_and_bad_files(tmp_path, toy):
 
 def test_shipped_names_resolve_beside_our_weights():
     for name in ("ggcnn", "grconvnet"):
-        p = resolve_peer_weights(name)
+        p = resolve_weights(name)
         assert p == DEFAULT_WEIGHTS.parent / f"{name}.pt"
         if p.is_file():
             assert load_map_detector(name).cfg.name == name
@@ -251,7 +247,7 @@ def test_shipped_peers_rank_a_labelled_grasp_first(name, toy12):
     weights: none)."""
     from perception.evaluate import evaluate
 
-    if not resolve_peer_weights(name).is_file():
+    if not resolve_weights(name).is_file():
         pytest.skip(f"models/detector/{name}.pt not present")
     res = evaluate(load_map_detector(name, num_threads=1), open_dataset(toy12, "ours", None, "all"), progress=False)
     assert res["top1_j0.25"] >= 0.75

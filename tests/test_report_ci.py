@@ -169,12 +169,12 @@ def fake_peers(monkeypatch):
     return mod
 
 
-def test_peer_sources_are_registered_like_the_detector(fake_peers):
+def test_peer_sources_are_in_the_table_like_the_detector(fake_peers):
     import numpy as np
 
-    import station.loop.sources  # noqa: F401
-    from planning.grasp_source import Observation, make_source, source_names
+    from planning.grasp_source import Observation
     from station.loop.detector_source import DetectorGraspSource
+    from station.loop.sources import make_source, source_names
 
     assert {"ggcnn", "grconvnet", "detector"} <= set(source_names())
     for name in ("ggcnn", "grconvnet"):
@@ -198,10 +198,10 @@ def test_peer_weights_default_to_the_shipped_names(tmp_path):
 @pytest.mark.parametrize("argv", [["pick", "--source", "ggcnn"], ["pick", "--sources", "oracle,grconvnet"],
                                   ["clear", "--source", "ggcnn"]])
 def test_missing_peer_weights_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys, argv):
-    import perception.detector
+    import perception.weights
     from station import cli
 
-    monkeypatch.setattr(perception.detector, "DEFAULT_WEIGHTS", tmp_path / "detector" / "default.pt")
+    monkeypatch.setattr(perception.weights, "WEIGHTS_DIR", tmp_path / "detector")
     (tmp_path / "old.json").write_text("{}")
     code = cli.main([*argv, "--json", str(tmp_path / "old.json")])
     err = capsys.readouterr().err

@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from planning.grasp_source import StaticGraspSource, make_source, source_names
+from planning.grasp_source import StaticGraspSource
+from station.loop.sources import make_source, source_names
 
 
 @pytest.fixture(scope="module")
@@ -17,9 +18,7 @@ def stapler_env():
     return OpenLoopExecutor(None, [household_object("stapler")])
 
 
-def test_source_registry():
-    import station.loop.sources  # noqa: F401  (the station registers the detector and the oracle)
-
+def test_source_table():
     assert {"oracle", "detector", "geometric"} <= set(source_names())
     assert make_source("oracle").name == "oracle"
     with pytest.raises(ValueError):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from station.objects import load_user_meshes
-from station.trials.soak import write_user_mesh_files
+from station.objects.sample_meshes import write_user_mesh_files
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +132,7 @@ def test_millimetre_stl_is_scaled(files, specs, tmp_path, caplog):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["glb", "mm"])
 def test_pick_trial_completes(specs, kind):
-    from planning.grasp_source import make_source
+    from station.loop.sources import make_source
     from station.trials.driver import run_trial
     from station.trials.executors import OpenLoopExecutor
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from perception.datasets.common import (
     AugmentConfig,
+    DatasetError,
+    DataScan,
     DetectionTrainSet,
     GraspDatasetBase,
     GraspSample,
@@ -33,5 +35,5 @@ def open_dataset(root, fmt: str = "ours", split: str | None = "object", part: st
     raise ValueError(f"unknown dataset format {fmt!r}; choose from {FORMATS}")
 
 
-__all__ = ["AugmentConfig", "DetectionTrainSet", "MixedTrainSet", "GraspDatasetBase", "GraspSample", "ImageRecord",
+__all__ = ["AugmentConfig", "DatasetError", "DataScan", "DetectionTrainSet", "MixedTrainSet", "GraspDatasetBase", "GraspSample", "ImageRecord",
            "collate", "split_records", "open_dataset", "FORMATS"]

@@ -34,6 +34,76 @@ from perception.preprocess import (
 )
 
 
+class DatasetError(ValueError):
+    """A dataset file that is corrupt, empty or unreadable; the message names it and says what is
+    wrong. Bad input (``bad_input``): the command line prints it as one line, exit status 2."""
+
+    bad_input = True
+
+
+@dataclass
+class DataScan:
+    """What a loader found in its part's annotation files when it opened them (before any image
+    is read): images, labels (positive grasps), and the annotation lines it skipped (not a
+    label: malformed, out of range, NaN), with the first one as an example."""
+
+    images: int = 0
+    labels: int = 0
+    skipped: int = 0
+    skipped_files: int = 0
+    example: str = ""
+    what: str = "annotation line"
+
+    def add(self, n_labels: int, skipped: list[str]) -> None:
+        self.images += 1
+        self.labels += n_labels
+        if skipped:
+            self.skipped += len(skipped)
+            self.skipped_files += 1
+            self.example = self.example or skipped[0]
+
+    def skipped_line(self, root) -> str | None:
+        """One line saying what was skipped, or None."""
+        if not self.skipped:
+            return None
+        s = "" if self.skipped == 1 else "s"
+        f = "" if self.skipped_files == 1 else "s"
+        return (f"{root}: skipped {self.skipped} {self.what}{s} in {self.skipped_files} file{f} "
+                f"(not a label; e.g. {self.example})")
+
+
+def read_text_file(path: Path, what: str = "annotation file") -> str:
+    """A dataset text file's text, or DatasetError naming it (unreadable, not text)."""
+    try:
+        return Path(path).read_text()
+    except UnicodeDecodeError:
+        raise DatasetError(f"{path}: not a text file, expected an {what}") from None
+    except OSError as e:
+        raise DatasetError(f"{path}: cannot read the {what} ({e.strerror or e})") from None
+
+
+def check_image_file(path: Path, what: str = "image") -> None:
+    """An image a loader will read: present and not empty (decoded later, when loaded)."""
+    try:
+        size = Path(path).stat().st_size
+    except OSError:
+        raise DatasetError(f"{path}: {what} not found") from None
+    if size == 0:
+        raise DatasetError(f"{path}: empty file, expected an {what}")
+
+
+def read_image_file(path: Path, flags: int, what: str = "image") -> np.ndarray:
+    """cv2.imread, or DatasetError naming the file (missing, empty, not an image)."""
+    import cv2
+
+    img = cv2.imread(str(path), flags)
+    if img is None:
+        if not Path(path).is_file():
+            raise DatasetError(f"{path}: {what} not found")
+        raise DatasetError(f"{path}: cannot read the {what} (empty, truncated or not an image)")
+    return img
+
+
 @dataclass
 class ImageRecord:
     image_id: str
@@ -52,10 +122,12 @@ class GraspSample:
 
 
 class GraspDatasetBase:
-    """Common interface of the loaders."""
+    """Common interface of the loaders. ``scan``: what opening the part's annotation files found
+    (a corrupt one raises DatasetError there, before any image is read or anything written)."""
 
     records: list[ImageRecord]
     object_names: dict[int, str]
+    scan: DataScan | None = None
 
     def __len__(self) -> int:
         return len(self.records)
@@ -233,26 +305,37 @@ def collate(batch):
     return images, [b[1] for b in batch]
 
 
-def read_cls_boxes(path: Path, num_classes: int) -> list[tuple[int, float, float, float, float]]:
+def read_cls_boxes(path: Path, num_classes: int,
+                   skipped: list[str] | None = None) -> list[tuple[int, float, float, float, float]]:
     """The ``cls x1 y1 x2 y2`` lines of an annotation file (the ivalab multi-object format, also
     the augmented Cornell set's): lines that are not five numbers with an integer cls in 1..R,
-    finite coordinates and x2 > x1, y2 > y1 are skipped; a missing file is no lines. How a class
+    finite coordinates and x2 > x1, y2 > y1 are skipped (blank lines silently; the others are
+    appended to ``skipped`` as 'FILE line N: TEXT'); a missing file is no lines. How a class
     maps to an angle differs between the sets: the loaders convert."""
     out = []
     if not Path(path).is_file():
         return out
-    for line in Path(path).read_text().splitlines():
+
+    def skip(k: int, line: str) -> None:
+        if skipped is not None:
+            skipped.append(f"{path} line {k}: {line.strip()[:40]!r}")
+
+    for k, line in enumerate(read_text_file(path).splitlines(), 1):
         tok = line.split()
+        if not tok:
+            continue
         if len(tok) != 5:
+            skip(k, line)
             continue
         try:
             cls = float(tok[0])
             x1, y1, x2, y2 = map(float, tok[1:])
         except ValueError:
+            skip(k, line)
             continue
-        if not (cls == int(cls) and 1 <= cls <= num_classes) or not np.all(np.isfinite([x1, y1, x2, y2])):
-            continue
-        if x2 <= x1 or y2 <= y1:
+        if not (np.isfinite(cls) and cls == int(cls) and 1 <= cls <= num_classes) \
+                or not np.all(np.isfinite([x1, y1, x2, y2])) or x2 <= x1 or y2 <= y1:
+            skip(k, line)
             continue
         out.append((int(cls), x1, y1, x2, y2))
     return out

@@ -31,9 +31,14 @@ import cv2
 import numpy as np
 
 from perception.datasets.common import (
+    DatasetError,
+    DataScan,
     GraspDatasetBase,
     GraspSample,
     ImageRecord,
+    check_image_file,
+    read_image_file,
+    read_text_file,
     split_records,
 )
 from perception.grasp import Grasp
@@ -41,12 +46,14 @@ from perception.grasp import Grasp
 _NAME = re.compile(r"pcd(\d{4})r\.png$")
 
 
-def read_rectangles(path: Path) -> list[Grasp]:
-    """Cornell rectangle file -> grasps; rectangles with NaN/inf corners (or short tails) skipped."""
+def read_rectangles(path: Path, skipped: list[str] | None = None) -> list[Grasp]:
+    """Cornell rectangle file -> grasps; rectangles with NaN/inf corners, degenerate ones and a
+    short tail are skipped (appended to ``skipped`` as 'FILE rectangle N: why')."""
+    path = Path(path)
     if not path.is_file():
         return []
     pts = []
-    for line in path.read_text().splitlines():
+    for line in read_text_file(path).splitlines():
         tok = line.split()
         if len(tok) < 2:
             continue
@@ -58,11 +65,17 @@ def read_rectangles(path: Path) -> list[Grasp]:
     for i in range(0, len(pts) - 3, 4):
         quad = np.array(pts[i:i + 4])
         if not np.all(np.isfinite(quad)):
+            if skipped is not None:
+                skipped.append(f"{path} rectangle {i // 4 + 1}: a corner is not a finite number")
             continue
         try:
             out.append(Grasp.from_corners(quad))
         except ValueError:  # degenerate (zero-size) rectangle
+            if skipped is not None:
+                skipped.append(f"{path} rectangle {i // 4 + 1}: zero size")
             continue
+    if len(pts) % 4 and skipped is not None:
+        skipped.append(f"{path}: {len(pts) % 4} corner line(s) after the last whole rectangle")
     return out
 
 
@@ -94,7 +107,7 @@ def read_pcd_depth(path: Path, shape=(480, 640)) -> np.ndarray:
 def read_object_map(path: Path) -> dict[str, tuple[int, str]]:
     """Mapping file -> {image number 'NNNN': (object id, description)}."""
     out = {}
-    for line in Path(path).read_text().splitlines():
+    for line in read_text_file(Path(path), "object map").splitlines():
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -102,7 +115,11 @@ def read_object_map(path: Path) -> dict[str, tuple[int, str]]:
         if len(tok) < 2:
             raise ValueError(f"{path}: expected 'IMAGE OBJECT_ID [description]', got {line!r}")
         num = re.sub(r"\D", "", tok[0])
-        out[f"{int(num):04d}"] = (int(float(tok[1])), " ".join(tok[2:]))
+        try:
+            out[f"{int(num):04d}"] = (int(float(tok[1])), " ".join(tok[2:]))
+        except (ValueError, OverflowError):
+            raise DatasetError(f"{path}: expected 'IMAGE OBJECT_ID [description]' with numbers, "
+                               f"got {line!r}") from None
     return out
 
 
@@ -138,17 +155,21 @@ class CornellDataset(GraspDatasetBase):
         self.depth_scale_m = depth_scale_m
         self.records = split_records(records, split, part, test_fraction, seed) if part != "all" else records
         self.split, self.part = split, part
+        self.scan = DataScan(what="rectangle")
+        for rec in self.records:          # the labels now (small files), the images when loaded
+            d, stem = self.files[rec.image_id], f"pcd{rec.image_id}"
+            check_image_file(d / f"{stem}r.png", "RGB image")
+            skipped: list[str] = []
+            self.scan.add(len(read_rectangles(d / f"{stem}cpos.txt", skipped)), skipped)
 
     def load(self, rec: ImageRecord) -> GraspSample:
         d = self.files[rec.image_id]
         stem = f"pcd{rec.image_id}"
-        img = cv2.imread(str(d / f"{stem}r.png"), cv2.IMREAD_COLOR)
-        if img is None:
-            raise FileNotFoundError(f"cannot read {d / (stem + 'r.png')}")
+        img = read_image_file(d / f"{stem}r.png", cv2.IMREAD_COLOR, "RGB image")
         rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
         tiff = d / f"{stem}d.tiff"
         if tiff.is_file():
-            depth = cv2.imread(str(tiff), cv2.IMREAD_UNCHANGED).astype(np.float32)
+            depth = read_image_file(tiff, cv2.IMREAD_UNCHANGED, "depth image").astype(np.float32)
         elif (d / f"{stem}.txt").is_file():
             depth = read_pcd_depth(d / f"{stem}.txt", rgb.shape[:2])
         else:

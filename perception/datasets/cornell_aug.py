@@ -44,10 +44,13 @@ from typing import Sequence
 import cv2
 
 from perception.datasets.common import (
+    DataScan,
     GraspDatasetBase,
     GraspSample,
     ImageRecord,
+    check_image_file,
     read_cls_boxes,
+    read_image_file,
     split_ids,
 )
 from perception.grasp import DEFAULT_NUM_ANGLE_CLASSES, Grasp, class_to_angle
@@ -73,11 +76,13 @@ def grasp_to_cls_box(g: Grasp, num_classes: int = DEFAULT_NUM_ANGLE_CLASSES) -> 
     return mirrored.angle_class(num_classes), *g.reset_box()
 
 
-def read_annotation(path: Path, num_classes: int = DEFAULT_NUM_ANGLE_CLASSES) -> list[Grasp]:
+def read_annotation(path: Path, num_classes: int = DEFAULT_NUM_ANGLE_CLASSES,
+                    skipped: list[str] | None = None) -> list[Grasp]:
     """An annotation file -> grasps. Lines that are not ``cls x1 y1 x2 y2`` with cls in 1..R,
-    finite numbers and x2 > x1, y2 > y1 are skipped; a missing file is no grasps."""
+    finite numbers and x2 > x1, y2 > y1 are skipped (and listed in ``skipped``); a missing file
+    is no grasps."""
     return [cls_box_to_grasp(cls, x1, y1, x2, y2, num_classes)
-            for cls, x1, y1, x2, y2 in read_cls_boxes(path, num_classes)]
+            for cls, x1, y1, x2, y2 in read_cls_boxes(path, num_classes, skipped)]
 
 
 # ---- splits -------------------------------------------------------------------------------------
@@ -213,6 +218,7 @@ class CornellAugDataset(GraspDatasetBase):
         self.split_source = "none (part all)"
         if part == "all":
             self.records = records
+            self._scan_labels()
             return
         if split == "object" and self.object_map:
             missing = [o for o in self.originals if o[3:] not in self.object_map]
@@ -232,12 +238,21 @@ class CornellAugDataset(GraspDatasetBase):
                 self.split_source = "computed"
         keep_test = part == "test"
         self.records = [r for r in records if (original_of(r.image_id) in test) == keep_test]
+        self._scan_labels()
+
+    def _scan_labels(self) -> None:
+        """The part's annotation files read now (small), the images checked present: a corrupt
+        file is refused naming it, and the skipped lines are counted (``scan``)."""
+        self.scan = DataScan()
+        for rec in self.records:
+            check_image_file(self.images[rec.image_id])
+            skipped: list[str] = []
+            n = len(read_annotation(self.ann_dir / f"{rec.image_id}.txt", self.num_angle_classes, skipped))
+            self.scan.add(n, skipped)
 
     def load(self, rec: ImageRecord) -> GraspSample:
         p = self.images[rec.image_id]
-        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        if img is None:
-            raise FileNotFoundError(f"cannot read {p}")
+        img = read_image_file(p, cv2.IMREAD_COLOR)
         rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
         oid = rec.object_ids[0] if rec.object_ids else None
         grasps = read_annotation(self.ann_dir / f"{rec.image_id}.txt", self.num_angle_classes)

@@ -28,10 +28,13 @@ import cv2
 import numpy as np
 
 from perception.datasets.common import (
+    DataScan,
     GraspDatasetBase,
     GraspSample,
     ImageRecord,
     read_cls_boxes,
+    read_image_file,
+    read_text_file,
     split_records,
 )
 from perception.datasets.cornell import read_rectangles
@@ -39,10 +42,11 @@ from perception.grasp import Grasp
 from perception.preprocess import rgd_to_depth_m
 
 
-def read_ivalab_grasps(path: Path, num_angle_classes: int = 19) -> list[Grasp]:
+def read_ivalab_grasps(path: Path, num_angle_classes: int = 19,
+                       skipped: list[str] | None = None) -> list[Grasp]:
     """An ivalab annotation file -> grasps (``Grasp.from_ivalab``'s angle convention)."""
     return [Grasp.from_ivalab(cls, x1, y1, x2, y2, num_classes=num_angle_classes)
-            for cls, x1, y1, x2, y2 in read_cls_boxes(path, num_angle_classes)]
+            for cls, x1, y1, x2, y2 in read_cls_boxes(path, num_angle_classes, skipped)]
 
 
 class IvalabDataset(GraspDatasetBase):
@@ -71,13 +75,24 @@ class IvalabDataset(GraspDatasetBase):
             if self.layout != "devkit":
                 raise ValueError("split 'imagesets' exists only in the grasp_multiObject_multiGrasp layout")
             f = self.base / "ImageSets" / f"{part}.txt"
-            keep = {l.strip() for l in f.read_text().splitlines() if l.strip()}
+            if not f.is_file():
+                raise FileNotFoundError(f"{f}: ImageSets file not found (split 'imagesets', part {part!r})")
+            keep = {l.strip() for l in read_text_file(f, "ImageSets file").splitlines() if l.strip()}
             self.records = [r for r in records if r.image_id in keep]
         elif split == "object" and part != "all":
             raise ValueError("the ivalab multi-object images carry no object ids: use split='image'")
         else:
             self.records = split_records(records, split, part, test_fraction, seed) if part != "all" else records
         self.split, self.part = split, part
+        self.scan = DataScan(what="annotation line" if self.layout == "devkit" else "rectangle")
+        for rec in self.records:            # the labels now (small files), the images when loaded
+            skipped: list[str] = []
+            self.scan.add(len(self._grasps(rec.image_id, skipped)), skipped)
+
+    def _grasps(self, i: str, skipped: list[str] | None = None) -> list[Grasp]:
+        if self.layout == "multiobject":
+            return read_rectangles(self.root / "annotations" / f"rgb_{i}_annotations.txt", skipped)
+        return read_ivalab_grasps(self.base / "Annotations" / f"{i}.txt", self.num_angle_classes, skipped)
 
     def _find(self, *cands: Path) -> Path | None:
         for c in cands:
@@ -89,12 +104,12 @@ class IvalabDataset(GraspDatasetBase):
         i = rec.image_id
         if self.layout == "multiobject":
             r = self.root
-            grasps = read_rectangles(r / "annotations" / f"rgb_{i}_annotations.txt")
+            grasps = self._grasps(i)
             rgb_p = self._find(r / "rgbd" / f"rgb_{i}.png", r / "rgb" / f"rgb_{i}.png")
             dep_p = self._find(r / "rgbd" / f"depth_{i}.png", r / "depth" / f"depth_{i}.png")
             if rgb_p is not None and dep_p is not None:
-                rgb = cv2.cvtColor(cv2.imread(str(rgb_p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-                d = cv2.imread(str(dep_p), cv2.IMREAD_UNCHANGED)
+                rgb = cv2.cvtColor(read_image_file(rgb_p, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+                d = read_image_file(dep_p, cv2.IMREAD_UNCHANGED, "depth image")
                 if d.ndim == 3:
                     d = d[..., 0]
                 depth = (d.astype(np.float32) / 1000.0 if d.dtype == np.uint16 else rgd_to_depth_m(d))
@@ -107,15 +122,11 @@ class IvalabDataset(GraspDatasetBase):
         p = self._find(self.base / "Images" / f"{i}.png", self.base / "Images" / f"{i}.jpg")
         if p is None:
             raise FileNotFoundError(f"no image Images/{i}.png under {self.base}")
-        return self._from_rgd(i, p, read_ivalab_grasps(self.base / "Annotations" / f"{i}.txt",
-                                                   self.num_angle_classes))
+        return self._from_rgd(i, p, self._grasps(i))
 
     @staticmethod
     def _from_rgd(i: str, path: Path, grasps: list[Grasp]) -> GraspSample:
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if img is None:
-            raise FileNotFoundError(f"cannot read {path}")
-        rgd = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        rgd = cv2.cvtColor(read_image_file(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
         depth = rgd_to_depth_m(rgd[..., 2])
         rgb = rgd.copy()
         rgb[..., 2] = rgd[..., 1]

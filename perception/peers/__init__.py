@@ -19,8 +19,7 @@ from perception.peers.detector import (
     MapDetector,
     is_map_checkpoint,
     load_map_detector,
-    resolve_peer_weights,
 )
 
 __all__ = ["ARCHS", "MapConfig", "get_peer_config", "MAP_CHECKPOINT_FORMAT", "MapDetector",
-           "is_map_checkpoint", "load_map_detector", "resolve_peer_weights"]
+           "is_map_checkpoint", "load_map_detector"]

@@ -22,7 +22,8 @@ import numpy as np
 import torch
 
 from perception.peers.config import ARCHS
-from perception.peers.detector import STAGES, MapDetector, resolve_peer_weights
+from perception.peers.detector import STAGES, MapDetector
+from perception.weights import resolve_weights
 
 OUR_NETWORK_STAGES = ("backbone", "proposals", "heads")
 
@@ -30,7 +31,7 @@ OUR_NETWORK_STAGES = ("backbone", "proposals", "heads")
 def load_peer(spec: str, num_threads: int = 1) -> tuple[MapDetector, str]:
     """A peer to time and what it is: a checkpoint (path or shipped name), or, for a shipped
     name whose file is missing, a random init of that architecture."""
-    path = resolve_peer_weights(spec)
+    path = resolve_weights(spec)
     if not path.is_file() and spec in ARCHS:
         return MapDetector.from_config(spec, num_threads=num_threads), f"random init (no {path})"
     return MapDetector.from_pretrained(path, num_threads=num_threads), str(path)

@@ -26,13 +26,7 @@ import numpy as np
 import torch
 
 from perception.checkpoints import CheckpointError, safe_load
-from perception.detector import (
-    DEFAULT_WEIGHTS,
-    GraspDetector,
-    _Clock,
-    _set_threads,
-    resolve_weights,
-)
+from perception.detector import GraspDetector, _Clock, _set_threads
 from perception.grasp import Grasp
 from perception.peers.config import (
     DECODING_FIELDS,
@@ -45,21 +39,11 @@ from perception.peers.inputs import encode_input
 from perception.peers.maps import decode_maps
 from perception.preprocess import InputError
 from perception.reporting import atomic_path
+from perception.weights import resolve_weights, shipped_at
 
 MAP_CHECKPOINT_FORMAT = "grasp-station-map-detector"
 MAP_CHECKPOINT_VERSION = 1
-SHIPPED = ("ggcnn", "grconvnet", "grconvnet_cornell_rgb")    # models/detector/<name>.pt
 STAGES = ("preprocess", "network", "decoding")
-
-
-def resolve_peer_weights(spec: str | Path | None) -> Path:
-    """A checkpoint path, or a shipped name ("ggcnn" -> models/detector/ggcnn.pt, "grconvnet",
-    "grconvnet_cornell_rgb": RGB, trained on real Cornell images),
-    found where perception/detector.py finds our detector's weights (which it also resolves:
-    "default", "cornell_rgb", None = our default weights)."""
-    if str(spec) in SHIPPED and not Path(spec).exists():
-        return DEFAULT_WEIGHTS.parent / f"{spec}.pt"
-    return resolve_weights(spec)
 
 
 def read_format(path: str | Path) -> str | None:
@@ -77,8 +61,9 @@ def load_map_checkpoint(path: str | Path) -> dict:
     """Read and check a peer checkpoint (or a training one: the same keys + the training state)."""
     p = Path(path)
     if not p.is_file():
-        hint = (f" (train it: grasp-station train --model {p.stem} ...; then copy its model.pt here)"
-                if p.parent == DEFAULT_WEIGHTS.parent and p.stem in SHIPPED else "")
+        shipped = shipped_at(p)
+        hint = (f" (train it: grasp-station train --model {shipped.model} ...; then copy its model.pt here)"
+                if shipped is not None and shipped.is_peer else "")
         raise FileNotFoundError(f"weights file not found: {p}{hint}")
     ck = safe_load(p)
     fmt = ck.get("format") if isinstance(ck, dict) else type(ck).__name__
@@ -131,9 +116,10 @@ class MapDetector(GraspDetector):
     @classmethod
     def from_pretrained(cls, path: str | Path, num_threads: int | None = None, device: str = "cpu",
                         overrides: dict | None = None) -> "MapDetector":
-        """Load a checkpoint (a path, or "ggcnn" / "grconvnet" = models/detector/<name>.pt).
+        """Load a checkpoint (a path, or a shipped name: "ggcnn" / "grconvnet" /
+        "grconvnet_cornell_rgb" = models/detector/<name>.pt, perception/weights.py).
         ``overrides``: decoding fields only (:data:`DECODING_FIELDS`)."""
-        path = resolve_peer_weights(path)
+        path = resolve_weights(path)
         ck = load_map_checkpoint(path)
         try:
             cfg = MapConfig.from_dict(ck["config"])

@@ -45,8 +45,10 @@ def thread_counts(text: str) -> list[int]:
         counts = [int(t) for t in text.split(",") if t.strip()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not counts or min(counts) < 1:
-        raise argparse.ArgumentTypeError(f"expected thread counts >= 1, got {text!r}")
+    if not counts or min(counts) < 1 or max(counts) > 1024:
+        raise argparse.ArgumentTypeError(f"expected thread counts from 1 to 1024, got {text!r}")
+    if len(set(counts)) < len(counts):
+        raise argparse.ArgumentTypeError(f"a thread count given twice (timed twice), got {text!r}")
     return counts
 
 
@@ -62,8 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.split("\n")[0])
     p.add_argument("--weights", default=None, help="default-preset weights (default: shipped file)")
     p.add_argument("--data", default=None, help="dataset dir for real images (default: toy scenes)")
-    p.add_argument("--images", type=positive_int, default=50)
-    p.add_argument("--paper-images", type=non_negative_int, default=3)
+    p.add_argument("--images", type=positive_int, default=50, help="images timed per configuration (default 50)")
+    p.add_argument("--paper-images", type=non_negative_int, default=3,
+                   help="images timed with the paper preset, slower (default 3; 0: not timed)")
     p.add_argument("--threads", type=thread_counts, default=[1, 2],
                    help="torch thread counts to time, comma separated (default 1,2)")
     p.add_argument("--backends", type=backend_list, default=["torch", "onnx"],
@@ -163,10 +166,11 @@ def main(argv: list[str]) -> int:
 def _check_peers(specs: list[str]) -> None:
     """Each ``--peers`` entry: a shipped name, or an existing, readable peer checkpoint."""
     from perception.detector import CheckpointError
-    from perception.peers import ARCHS, is_map_checkpoint, resolve_peer_weights
+    from perception.peers import ARCHS, is_map_checkpoint
+    from perception.weights import resolve_weights
 
     for spec in specs:
-        path = resolve_peer_weights(spec)
+        path = resolve_weights(spec)
         if spec in ARCHS and not path.is_file():
             continue                      # timed as a random init, said in the table
         existing_file(path, "--peers: checkpoint")

@@ -9,31 +9,38 @@ import time
 import numpy as np
 
 from perception.reporting import print_table, write_json
-from planning.backprojection import GraspPose, top_down_rotation
-from planning.motion import MotionPlanner, Unreachable
 from station.commands import common
-from station.sim.config import StationConfig
-from station.trials.protocol import run_protocol
-from station.trials.report import summarize
 
 PROG = "grasp-station bench planning"
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``grasp-station bench planning``: planning ms per grasp (no simulation) and a few trials."""
-    p = common.Parser(prog=PROG)
+def parser() -> common.Parser:
+    p = common.Parser(prog=PROG, description="planning time per grasp (no simulation) and a few "
+                      "oracle trials (wall vs simulated time)")
     p.add_argument("--grasps", type=common.positive_int, default=100, help="random reachable grasps to plan")
     p.add_argument("--trials", type=common.non_negative_int, default=2,
                    help="oracle pick trials (wall vs sim time)")
     common.add_seed(p)
     common.add_json(p)
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``grasp-station bench planning``: planning ms per grasp (no simulation) and a few trials."""
+    args = parser().parse_args(argv)
     return common.run(PROG, lambda: _run(args))
 
 
 def _run(args) -> int:
     if args.json:
         common.output_file(args.json)
+    # Drake only now: --help and the checks above answer at once
+    from planning.backprojection import GraspPose, top_down_rotation
+    from planning.motion import MotionPlanner, Unreachable
+    from station.sim.config import StationConfig
+    from station.trials.protocol import run_protocol
+    from station.trials.report import summarize
+
     cfg = StationConfig()
     planner = MotionPlanner()
     rng = np.random.default_rng(args.seed)

@@ -78,27 +78,37 @@ def bench_contact_model(contact_model: str, objects: str, count: int, seed: int,
     }
 
 
-def main(argv: list[str]) -> int:
+def parser() -> common.Parser:
     p = common.Parser(prog="grasp-station bench station", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--objects", default="household", choices=("household", "random"))
-    p.add_argument("--count", type=common.int_in(0, 10), default=5)
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--objects", default="household", choices=("household", "random"),
+                   help="the objects of the scene (default household)")
+    p.add_argument("--count", type=common.field_type("scene.count"), default=5,
+                   help="objects on the table, 0-10 (default 5)")
     common.add_seed(p)
     p.add_argument("--duration", type=common.float_in(0.01), default=2.0,
                    help="simulated seconds per measurement")
-    p.add_argument("--camera-hz", type=common.float_in(0.1), default=10.0)
+    p.add_argument("--camera-hz", type=common.float_in(0.1), default=10.0,
+                   help="camera frames per simulated second while timing renders (default 10)")
     p.add_argument("--contact", nargs="+", default=["point", "hydroelastic_with_fallback"],
-                   choices=["point", "hydroelastic", "hydroelastic_with_fallback"])
-    p.add_argument("--time-step", type=common.float_in(1e-5, 0.05), nargs="+", default=[0.001],
-                   help="plant time step(s) in seconds")
+                   choices=["point", "hydroelastic", "hydroelastic_with_fallback"],
+                   help="contact models to time, each once (default point hydroelastic_with_fallback)")
+    p.add_argument("--time-step", type=common.field_type("plant.time_step"), nargs="+", default=[0.001],
+                   help="plant time step(s) in seconds, greater than 0 and at most 0.05 (default 0.001)")
     p.add_argument("--no-robot", action="store_true", help="render-only station (dataset setting)")
     common.add_json(p, "out/bench_station.json")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = parser().parse_args(argv)
     return common.run("grasp-station bench station", lambda: _run(args, argv))
 
 
 def _run(args, argv: list[str]) -> int:
     common.output_file(args.json)
+    common.no_duplicates("--contact", args.contact, "contact model")
+    common.no_duplicates("--time-step", args.time_step, "time step")
 
     rows = [bench_contact_model(cm, args.objects, args.count, args.seed, args.duration,
                                 args.camera_hz, include_robot=not args.no_robot, time_step_s=dt)

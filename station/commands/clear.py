@@ -14,21 +14,10 @@ from __future__ import annotations
 
 import argparse
 
-import station.loop.sources  # noqa: F401  (registers the station's grasp sources)
 from perception.reporting import write_json
-from planning.grasp_source import source_names
 from station.commands import common
 from station.commands.pick import sources_weights
-from station.sim.meshcat import save_recording, start_recording
-from station.trials.clearing import (
-    ClearJob,
-    clear_table,
-    clear_tables,
-    clear_total,
-    make_clear_environment,
-    print_clear,
-    print_clear_total,
-)
+from station.loop.sources import source_names
 
 PROG = "grasp-station clear"
 
@@ -43,17 +32,20 @@ def parser() -> argparse.ArgumentParser:
     common.add_weights(p)
     common.add_objects(p)
     common.add_seed(p)
-    p.add_argument("--seeds", nargs="+", type=common.non_negative_int, default=None, metavar="S",
-                   help="one table per seed, run as jobs (overrides --seed)")
+    p.add_argument("--seeds", nargs="+", type=common.seed_int, default=None, metavar="S",
+                   help="one table per seed, run as jobs (overrides --seed; each seed once)")
     common.add_workers(p)
     common.add_ray(p)
-    p.add_argument("--policy", default="center", choices=("center", "top1"))
+    p.add_argument("--policy", default="center", choices=("center", "top1"),
+                   help="which detected grasp is executed: nearest an object's centre (center, the "
+                        "default) or the best-scoring (top1)")
     p.add_argument("--max-picks", type=common.positive_int, default=None, help="default 2 x count")
     common.add_json(p)
     p.add_argument("--config", default=None, help="StationConfig YAML")
     common.add_viewer(p)
     p.add_argument("--wall-limit", type=common.float_in(1.0), default=900.0,
                    help="seconds (default 900)")
+    p.add_argument("--no-progress", action="store_true", help="no line per pick (or table) on stderr")
     return p
 
 
@@ -63,13 +55,26 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
-    cfg = common.load_station_config(args.config)
     objects = common.objects_arg(args.objects)
+    common.object_count(objects, args.count)
+    if args.seeds is not None:
+        common.no_duplicates("--seeds", args.seeds, "seed")
     if args.json:
         common.output_file(args.json)
+    if args.record:
+        common.output_file(args.record)
+    cfg = common.load_station_config(args.config)
     source_options = sources_weights([args.source], args.weights).get(args.source, {})
+    if args.seeds is not None and (args.meshcat or args.record):
+        raise common.UsageError("--seeds cannot be combined with --meshcat or --record (one table only)")
+    common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))
+    common.check_meshes(objects, cfg.scene.object_scale)
     if args.seeds is not None or args.ray:
         return _run_jobs(args, cfg, objects, source_options)
+    # the clearing's modules (Drake) only now: --help and the checks above answer at once
+    from station.sim.meshcat import save_recording, start_recording
+    from station.trials.clearing import clear_table, make_clear_environment, print_clear
+
     meshcat = common.start_viewer(args.meshcat, args.record)
     env = make_clear_environment(args.count, args.source, objects, args.seed, args.policy,
                                  args.max_picks, cfg, meshcat,
@@ -77,7 +82,7 @@ def _run(args) -> int:
                                  source_options=source_options)
     if args.record:
         start_recording(env.station)
-    res = clear_table(env, args.seed, wall_limit_s=args.wall_limit, progress=True)
+    res = clear_table(env, args.seed, wall_limit_s=args.wall_limit, progress=not args.no_progress)
     print_clear(res)
     if args.record:
         print(f"recording: {save_recording(env.station, args.record)}")
@@ -89,13 +94,16 @@ def _run(args) -> int:
 
 def _run_jobs(args, cfg, objects, source_options) -> int:
     """``--seeds`` / ``--ray``: one table per seed, each a job (built where it runs)."""
+    from station.trials.clearing import ClearJob, clear_tables, clear_total, print_clear, print_clear_total
+
     seeds = args.seeds if args.seeds is not None else [args.seed]
     ray = common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))
     if args.meshcat or args.record:
         raise common.UsageError("--seeds cannot be combined with --meshcat or --record (one table only)")
     jobs = [ClearJob(args.count, args.source, objects, s, args.policy, args.max_picks, cfg.to_yaml(),
                      args.wall_limit, source_options or None) for s in seeds]
-    results = clear_tables(jobs, common.default_workers(args.workers), ray_address=ray)
+    results = clear_tables(jobs, common.default_workers(args.workers), ray_address=ray,
+                           progress=not args.no_progress)
     if len(results) == 1:
         print_clear(results[0])
     else:

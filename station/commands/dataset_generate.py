@@ -19,6 +19,7 @@ from station.commands.common import (
     add_seed,
     add_workers,
     default_workers,
+    no_duplicates,
     output_dir,
     positive_int,
     ray_address,
@@ -50,7 +51,7 @@ def parser(prog: str = PROG) -> Parser:
                    help="random shapes to draw from (default 1000)")
     p.add_argument("--export", choices=FORMATS, action="append", default=[],
                    help="also write DIR/export_FORMAT in this layout (repeatable)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     return p
 
 
@@ -84,6 +85,7 @@ def main(argv: list[str]) -> int:
         from station.data.spec import GenConfig
 
         out = output_dir(a.out)
+        no_duplicates("--export", a.export, "format")
         ray = ray_address(a.ray)
         cfg = GenConfig(out=a.out, scenes=a.scenes, seed=a.seed, views=a.views,
                         objects=a.objects, random_pool=a.random_pool,

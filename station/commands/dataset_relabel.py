@@ -40,6 +40,8 @@ def main(argv: list[str]) -> int:
         if not (root / "manifest.json").is_file() and not (root / PROGRESS).is_file():
             raise UsageError(f"{root / 'manifest.json'}: dataset manifest not found "
                              "(an unfinished dataset? finish it with 'grasp-station dataset' first)")
+        from station.data.files import check_samples
+        check_samples(root)                  # a corrupt sample is refused before any is rewritten
         command = "grasp-station dataset relabel " + " ".join(shlex.quote(x) for x in argv)
         r = relabel(root, default_workers(a.workers), progress=True,
                     command=command)

@@ -47,6 +47,9 @@ def main(argv: list[str]) -> int:
             raise UsageError(f"{root}: not a dataset folder (no manifest.json or generator.json)")
         out = output_file(a.json or root / "validation.json")
         res = validate_free_gripper(root, a.positives, a.negatives, a.seed)
+        if res["positives"] + res["negatives"] == 0 and a.positives + a.negatives > 0:
+            raise UsageError(f"{root}: no labelled grasps (3-D positives or negatives) to try; "
+                             f"{out} not written")
         rows = [{"labels": "positives", "n": res["positives"], "held": res["positive_hold_rate"]},
                 {"labels": "negatives", "n": res["negatives"], "held": res["negative_hold_rate"]}]
         rows += [{"labels": f"  {k}", "n": v["n"], "held": v["held"]}

@@ -31,6 +31,8 @@ from station.commands.common import (
     float_in,
     non_negative_int,
     output_file,
+    plural,
+    positive_float,
     positive_int,
     run,
 )
@@ -39,19 +41,26 @@ PROG = "grasp-station detect"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog=PROG, description="detect and draw grasps")
+    p = Parser(prog=PROG, description="Run the detector on one RGB (+ depth) image: print the ranked "
+               "grasps and draw them into --out (default: vis.png in the current directory).")
     add_weights(p)
-    p.add_argument("--rgb", required=True)
-    p.add_argument("--depth", default=None, help="depth image (needed unless the detector is RGB-only)")
-    p.add_argument("--depth-scale", type=float_in(1e-12), default=None,
+    p.add_argument("--rgb", required=True, metavar="IMAGE", help="the RGB image (PNG, JPG, ...)")
+    p.add_argument("--depth", default=None,
+                   help="depth image: 16-bit PNG / TIFF / integer .npy in depth steps, or float TIFF / "
+                        ".npy in metres (needed unless the detector is RGB-only)")
+    p.add_argument("--depth-scale", type=positive_float, default=None,
                    help="metres per step of integer depth (default 0.001, or the --camera profile's)")
     p.add_argument("--camera", default=None, metavar="PROFILE.yaml",
                    help="camera profile: intrinsics, depth scale and range (models/cameras/*.yaml)")
-    p.add_argument("--out", default="vis.png")
-    p.add_argument("--top-k", type=non_negative_int, default=5)
-    p.add_argument("--score-threshold", type=float_in(0.0, 1.0), default=None)
+    p.add_argument("--out", default="vis.png", metavar="IMAGE.png",
+                   help="the drawing of the grasps, a .png or .jpg (default: vis.png in the current "
+                        "directory; written atomically, after the detection)")
+    p.add_argument("--top-k", type=non_negative_int, default=5,
+                   help="grasps listed and drawn, best first (default 5)")
+    p.add_argument("--score-threshold", type=float_in(0.0, 1.0), default=None,
+                   help="keep only grasps scoring at least this, 0-1 (default: no threshold)")
     add_json(p)
-    p.add_argument("--threads", type=positive_int, default=1)
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     return p
 
 
@@ -137,7 +146,7 @@ def main(argv: list[str]) -> int:
                 loc = located(g)
                 row["z_m"] = loc["p_C"][2] if loc else None
             rows.append(row)
-        print_table(f"{len(grasps)} grasps in {ms:.0f} ms (top {min(args.top_k, len(grasps))})", rows)
+        print_table(f"{plural(len(grasps), 'grasp')} in {ms:.0f} ms (top {min(args.top_k, len(grasps))})", rows)
         if js is not None:
             payload = {"grasps": [{**g.to_dict(), **located(g)} for g in grasps], "ms": ms}
             if profile is not None:

@@ -23,12 +23,15 @@ from station.commands.common import (
     Parser,
     UsageError,
     add_weights,
+    data_part,
     dataset_args,
     existing_file,
     non_negative_int,
     output_dir,
+    plural,
     positive_int,
     run,
+    shown_path,
 )
 
 PROG = "grasp-station eval"
@@ -40,8 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="dataset directory")
     p.add_argument("--format", default="ours", choices=("ours", "cornell", "ivalab", "cornell-aug"),
                    help="dataset layout (docs/dataset_format.md); cornell-aug is RGB only")
-    p.add_argument("--split", default="object", choices=("object", "image", "imagesets"))
-    p.add_argument("--part", default="test", choices=("test", "train", "all"))
+    p.add_argument("--split", default="object", choices=("object", "image", "imagesets"),
+                   help="object-wise (default), image-wise, or ivalab's ImageSets files (docs/metric.md)")
+    p.add_argument("--part", default="test", choices=("test", "train", "all"),
+                   help="which part of the split is evaluated (default test)")
     p.add_argument("--object-map", default=None, help="Cornell: image -> object id mapping file (z.txt)")
     p.add_argument("--max-images", type=positive_int, default=None,
                    help="evaluate this many images: the first ones, or with --spread spread evenly over the part")
@@ -51,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="directory for eval.json, miss_rate_vs_fppi.png, examples.png")
     p.add_argument("--examples", type=non_negative_int, default=8,
                    help="with --out: draw this many test images with their detections (examples.png)")
-    p.add_argument("--threads", type=positive_int, default=1)
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     p.add_argument("--null-rule", default=None, choices=("best", "total"),
                    help="decoding: reject a proposal when null is its best class (best, the paper's) or "
                         "when p(null) > 1/2 (total); default: the checkpoint's")
@@ -68,11 +73,8 @@ def main(argv: list[str]) -> int:
         from perception.datasets import open_dataset
         from perception.detector import CheckpointError, Detector
         from perception.evaluate import draw_examples, evaluate, report
-        from perception.peers import (
-            MapDetector,
-            is_map_checkpoint,
-            resolve_peer_weights,
-        )
+        from perception.peers import MapDetector, is_map_checkpoint
+        from perception.weights import resolve_weights
 
         dataset_args(args.data, args.object_map)
         if args.spread and not args.max_images:
@@ -80,7 +82,7 @@ def main(argv: list[str]) -> int:
         decoding = {k: v for k, v in (("null_rule", args.null_rule), ("null_fallback", args.null_fallback))
                     if v is not None}
         out = output_dir(args.out) if args.out else None
-        weights = resolve_peer_weights(args.weights)     # also "ggcnn" / "grconvnet" (models/detector/)
+        weights = resolve_weights(args.weights)     # also "ggcnn" / "grconvnet" (perception/weights.py)
         if args.weights is not None:
             existing_file(weights, "weights file")
         try:
@@ -98,6 +100,8 @@ def main(argv: list[str]) -> int:
         if args.format == "cornell-aug" and det.cfg.input_mode != "rgb":
             raise UsageError(f"{weights}: the {det.cfg.name!r} detector takes {det.cfg.input_mode!r} input, but "
                              "cornell-aug images have no depth: evaluate an RGB detector (train --input-mode rgb)")
+        # the data (its annotation files read now: a corrupt one, or a part with no images or
+        # no labels, is refused before any image is evaluated)
         kw = ({"object_map": args.object_map} if args.format in ("cornell", "cornell-aug") and args.object_map
               else {})
         try:
@@ -105,19 +109,23 @@ def main(argv: list[str]) -> int:
         except ValueError as e:  # a bad manifest, split or object map
             msg = str(e).splitlines()[0] if str(e) else type(e).__name__
             raise UsageError(msg if str(args.data) in msg else f"{args.data}: {msg}") from None
+        data_part(ds, args.data, f"{args.split}-wise {args.part} part", "evaluate")
         if args.spread:
             from perception.validation import Strided
             ds = Strided(ds, args.max_images)
-        print(f"evaluating {det.cfg.name} detector on {len(ds)} {args.split}-wise {args.part} images of {args.data}")
+        name = shown_path(weights)
+        n = min(len(ds), args.max_images or len(ds))
+        print(f"evaluating {name} (preset {det.cfg.name!r}, {det.cfg.input_mode} input) on "
+              f"{plural(n, f'{args.split}-wise {args.part} image')} of {args.data}")
         res = evaluate(det, ds, args.max_images)
-        res.update({"weights": str(args.weights or "models/detector/default.pt"), "data": str(args.data),
+        res.update({"weights": name, "data": str(args.data),
                     "format": args.format, "split": args.split, "part": args.part, "preset": det.cfg.name,
                     "null_rule": getattr(det.cfg, "null_rule", None),
                     "null_fallback": getattr(det.cfg, "null_fallback", None), "spread": args.spread})
-        title = f"{det.cfg.name} detector, {args.split}-wise {args.part} split"
+        title = f"{Path(weights).name} ({det.cfg.name}), {args.split}-wise {args.part} split"
         report(res, Path(out) if out else None, title)
         if out and args.examples:
-            draw_examples(det, ds, Path(out) / "examples.png", f"{Path(weights).name}: {title} (ground truth green)",
+            draw_examples(det, ds, Path(out) / "examples.png", f"{title} (ground truth green)",
                           args.examples, args.max_images)
             print(f"wrote {Path(out) / 'examples.png'}")
         return 0

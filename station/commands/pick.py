@@ -5,24 +5,19 @@ from __future__ import annotations
 import argparse
 import time
 
-import station.loop.sources  # noqa: F401  (registers the station's grasp sources)
 from perception.reporting import print_table, write_json
-from planning.grasp_source import source_names
 from station.commands import common
-from station.loop.sources import PEER_SOURCES, peer_weights
-from station.trials.protocol import run_protocol
-from station.trials.report import (
-    print_source_comparison,
-    print_summary,
-    printable,
-    seed_table,
-    source_comparison,
-    source_pairs,
-    summarize,
-    timing_by_source,
-)
+from station.loop.sources import PEER_SOURCES, peer_weights, source_names
 
 PROG = "grasp-station pick"
+
+
+def run_protocol(*args, **kwargs):
+    """station.trials.protocol.run_protocol, imported when first called: the trials' modules load
+    Drake, so ``--help`` and the argument checks answer without it."""
+    from station.trials.protocol import run_protocol as run
+
+    return run(*args, **kwargs)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -38,9 +33,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--only", nargs="*", default=None, help="only objects whose name contains these")
     p.add_argument("--trials", type=common.positive_int, default=10,
                    help="placements per object (default 10)")
-    p.add_argument("--policy", default="both", choices=("top1", "center", "both"))
+    p.add_argument("--policy", default="both", choices=("top1", "center", "both"),
+                   help="which detected grasp is executed: the best-scoring (top1), the one nearest the "
+                        "object's centre (center), or each in turn (both, the default)")
     common.add_seed(p)
-    p.add_argument("--seeds", nargs="+", type=common.non_negative_int, default=None, metavar="S",
+    p.add_argument("--seeds", nargs="+", type=common.seed_int, default=None, metavar="S",
                    help="several seed sets, run one after another and pooled: every table covers "
                         "all their trials, plus a row per seed set (overrides --seed)")
     common.add_workers(p)
@@ -52,6 +49,7 @@ def parser() -> argparse.ArgumentParser:
                    help="execute with trajectory sources instead of the closed-loop diagram")
     p.add_argument("--wall-limit", type=common.float_in(1.0), default=120.0,
                    help="seconds per trial (timeout)")
+    p.add_argument("--no-progress", action="store_true", help="no line per trial on stderr")
     return p
 
 
@@ -65,16 +63,31 @@ def _run(args) -> int:
     unknown = [s for s in sources if s not in source_names()]
     if unknown:
         raise common.UsageError(f"--sources: unknown {unknown}; choose from {source_names()}")
+    common.no_duplicates("--sources", sources, "source")
     seeds = args.seeds or [args.seed]
     if len(set(seeds)) < len(seeds):
         raise common.UsageError(f"--seeds {' '.join(map(str, seeds))}: a seed set given twice "
                                 "would count its trials twice")
     objects = common.objects_arg(args.objects)
-    config = common.load_station_config(args.config)
     if args.json:
         common.output_file(args.json)
+    if args.record:
+        common.output_file(args.record)
+    config = common.load_station_config(args.config)
     options = sources_weights(sources, args.weights)
     ray = common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))
+    common.check_meshes(objects)
+    from station.trials.report import (
+        print_source_comparison,
+        print_summary,
+        printable,
+        seed_table,
+        source_comparison,
+        source_pairs,
+        summarize,
+        timing_by_source,
+    )
+
     workers = common.default_workers(args.workers, serial=bool(args.meshcat or args.record))
     meshcat = common.start_viewer(args.meshcat, args.record)
     policies = ("top1", "center") if args.policy == "both" else (args.policy,)
@@ -86,7 +99,7 @@ def _run(args) -> int:
         for seed in seeds:
             first = source == sources[0] and seed == seeds[0]
             got = run_protocol(objects, args.trials, policies, source, seed, workers,
-                               config.to_yaml(), args.wall_limit, args.only, True, meshcat,
+                               config.to_yaml(), args.wall_limit, args.only, not args.no_progress, meshcat,
                                closed_loop=not args.open_loop,
                                record=args.record if first else None, ray_address=ray,
                                source_options=options.get(source))
@@ -105,7 +118,7 @@ def _run(args) -> int:
     if by_seed:
         print()
         print_table("Seed sets (physical; rate [Wilson 95 % interval])", printable(by_seed))
-    print(f"\n{len(results)} trials in {time.perf_counter() - t0:.1f} s with "
+    print(f"\n{common.plural(len(results), 'trial')} in {time.perf_counter() - t0:.1f} s with "
           f"{f'Ray ({ray})' if ray else f'{workers} worker(s)'}")
     if args.json:
         write_json(args.json, {**common.result_header("pick", args),

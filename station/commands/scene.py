@@ -15,9 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from station.commands import common
-from station.sim.builder import build_station
-from station.sim.meshcat import save_recording, start_meshcat, start_recording
-from station.sim.placement import capture, new_scene
 
 
 def colourise_depth(depth_m: np.ndarray) -> np.ndarray:
@@ -45,19 +42,19 @@ def colourise_labels(label: np.ndarray) -> np.ndarray:
 
 
 def write_capture(cap, out: Path, extra: dict | None = None) -> dict:
-    """Write the scene files; returns the JSON payload."""
-    import cv2
-
-    from perception.reporting import write_json
+    """Write the scene files, each atomically (Ctrl-C leaves whole files); returns the JSON payload."""
+    from perception.reporting import atomic_path, write_json
+    from station.data.files import write_image
 
     out.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out / "rgb.png"), cap.rgb[..., ::-1])
-    cv2.imwrite(str(out / "depth.png"), cap.depth_mm_uint16())
-    np.save(out / "depth.npy", cap.depth_m.astype(np.float32))
-    cv2.imwrite(str(out / "label.png"), cap.label.astype(np.uint16))
+    write_image(out / "rgb.png", cap.rgb[..., ::-1])
+    write_image(out / "depth.png", cap.depth_mm_uint16())
+    with atomic_path(out / "depth.npy") as tmp:
+        np.save(tmp, cap.depth_m.astype(np.float32))
+    write_image(out / "label.png", cap.label.astype(np.uint16))
     overview = np.concatenate([cap.rgb, colourise_depth(cap.depth_m), colourise_labels(cap.label)],
                               axis=1)
-    cv2.imwrite(str(out / "overview.png"), overview[..., ::-1])
+    write_image(out / "overview.png", overview[..., ::-1])
     payload = cap.to_json()
     payload.update(extra or {})
     write_json(out / "scene.json", payload)
@@ -72,18 +69,22 @@ def parser() -> argparse.ArgumentParser:
     p = common.Parser(prog=PROG, description=__doc__,
                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", nargs="+", default=None,
-                   help="household | random | mesh files (OBJ/STL/PLY/GLB); default from config")
-    p.add_argument("--count", type=common.int_in(0, MAX_OBJECTS), default=None,
-                   help=f"objects on the table, 0-{MAX_OBJECTS}")
-    p.add_argument("--seed", type=common.non_negative_int, default=None)
-    p.add_argument("--scale", type=common.float_in(1e-6), default=None, help="scale for user meshes")
-    p.add_argument("--out", default="out/scene")
+                   help="household | random | categories | mesh files (OBJ/STL/PLY/GLB/glTF/OFF); "
+                        "default from config (household)")
+    p.add_argument("--count", type=common.field_type("scene.count"), default=None,
+                   help=f"objects on the table, 0-{MAX_OBJECTS} (default from config: 5)")
+    p.add_argument("--seed", type=common.field_type("scene.seed"), default=None,
+                   help="placement seed (default from config: 0)")
+    p.add_argument("--scale", type=common.field_type("scene.object_scale"), default=None,
+                   help="scale for user meshes (default from config: 1 = metres, or millimetres "
+                        "when a file is longer than 2 m)")
+    p.add_argument("--out", default="out/scene", help="output folder (default out/scene)")
     p.add_argument("--config", default=None, help="StationConfig YAML")
     p.add_argument("--no-robot", action="store_true", help="render-only scene (no arm)")
     common.add_viewer(p)
     p.add_argument("--meshcat-host", default="localhost",
                    help="interface Meshcat listens on (default localhost; 0.0.0.0 = every interface)")
-    p.add_argument("--hold", type=common.float_in(0.0), default=None, metavar="S",
+    p.add_argument("--hold", type=common.non_negative_float, default=None, metavar="S",
                    help="with --meshcat: keep serving S seconds after the scene (default: until "
                         "Ctrl-C when interactive, else 0)")
     return p
@@ -113,6 +114,18 @@ def _run(args) -> int:
     if cfg.scene.count > MAX_OBJECTS:
         raise common.UsageError(f"count: {cfg.scene.count} objects do not fit the workspace "
                                 f"(at most {MAX_OBJECTS})")
+    # the objects of --config get the checks of --objects (files exist, hold meshes; said once)
+    objects = common.objects_arg(cfg.scene.objects,
+                                 "--objects" if args.objects is not None else f"{args.config}: scene.objects")
+    common.object_count(objects, cfg.scene.count,
+                        "--count" if args.count is not None or args.config is None else "scene.count")
+    common.check_meshes(objects, cfg.scene.object_scale)
+    if args.record:
+        common.output_file(args.record)
+    # the simulator (Drake) only now: --help and the checks above answer at once
+    from station.sim.builder import build_station
+    from station.sim.meshcat import save_recording, start_meshcat, start_recording
+    from station.sim.placement import capture, new_scene
 
     meshcat = None
     if args.meshcat or args.record:
@@ -136,7 +149,8 @@ def _run(args) -> int:
                    "off_table": r.off_table},
         "config_yaml": cfg.to_yaml(),
     })
-    print(f"scene: {len(station.objects)} objects ({', '.join(o.name for o in station.objects)}), "
+    print(f"scene: {common.plural(len(station.objects), 'object')} "
+          f"({', '.join(o.name for o in station.objects)}), "
           f"seed {cfg.scene.seed}, settled={r.settled} after {r.sim_time_s:.2f} s sim "
           f"({time.perf_counter() - t0:.1f} s total) -> {out}/")
     if not r.settled:

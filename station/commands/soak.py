@@ -66,26 +66,30 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args) -> int:
     from pathlib import Path
 
-    import station.loop.sources  # noqa: F401  (registers the station's grasp sources)
     from perception.reporting import print_table
-    from planning.grasp_source import source_names
+    from station.loop.sources import source_names
     from station.trials.soak import SoakOptions, run_soak
 
     sources = tuple(s.strip() for s in args.sources.split(",") if s.strip())
     unknown = [s for s in sources if s not in source_names()]
     if not sources or unknown:
         raise common.UsageError(f"--sources: unknown {unknown}; choose from {source_names()}")
+    common.no_duplicates("--sources", sources, "source")
+    common.no_duplicates("--kinds", args.kinds, "kind")
     if "detector" in sources:
         common.detector_weights(None)
     policies = tuple(s.strip() for s in args.policies.split(",") if s.strip())
     if not policies or any(p not in ("top1", "center") for p in policies):
         raise common.UsageError(f"--policies: {args.policies!r}: choose from top1, center")
-    config = common.load_station_config(args.config)
+    common.no_duplicates("--policies", policies, "policy")
     json_path = args.json or "out/soak.json"
     jsonl = args.jsonl or str(Path(json_path).with_suffix(".jsonl"))
     common.output_file(jsonl)
     if args.json:
         common.output_file(args.json)
+    if args.mesh_dir is not None:
+        common.output_dir(args.mesh_dir)
+    config = common.load_station_config(args.config)
     opts = SoakOptions(trials=args.trials, seed=args.seed, max_count=args.max_count,
                        kinds=tuple(args.kinds), sources=sources, policies=policies,
                        multi_fraction=args.multi_fraction, wall_limit_s=args.wall_limit,

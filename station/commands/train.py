@@ -26,14 +26,18 @@ import argparse
 from station.commands.common import (
     Parser,
     UsageError,
+    data_part,
     dataset_args,
     existing_file,
     float_in,
     int_in,
     non_negative_int,
+    note,
     output_dir,
+    positive_float,
     positive_int,
     run,
+    seed_int,
 )
 
 PROG = "grasp-station train"
@@ -59,34 +63,39 @@ def build_parser() -> argparse.ArgumentParser:
                         "default 300; grconvnet: of 4, default 224)")
     p.add_argument("--backbone-checkpoint", default=None, help="local torchvision backbone weights")
     p.add_argument("--out", required=True, help="run directory (checkpoints, logs)")
-    p.add_argument("--split", default="object", choices=("object", "image", "imagesets"))
+    p.add_argument("--split", default="object", choices=("object", "image", "imagesets"),
+                   help="object-wise (default), image-wise, or ivalab's ImageSets files: training uses "
+                        "its train part, the held-out evaluation its test part")
     p.add_argument("--object-map", default=None, help="Cornell: image -> object id mapping file")
-    p.add_argument("--epochs", type=float_in(1e-9), default=None, help="epochs (default 20 if no --minutes)")
-    p.add_argument("--minutes", type=float_in(1e-9), default=None, help="training time budget")
+    p.add_argument("--epochs", type=positive_float, default=None, help="epochs (default 20 if no --minutes)")
+    p.add_argument("--minutes", type=positive_float, default=None, help="training time budget")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
-    p.add_argument("--batch-size", type=positive_int, default=8)
+    p.add_argument("--batch-size", type=positive_int, default=8, help="images per step (default 8)")
     p.add_argument("--lr", type=float_in(0.0), default=None,
                    help="peak learning rate (default 2e-3; the peers 1e-3)")
-    p.add_argument("--weight-decay", type=float_in(0.0), default=1e-4)
+    p.add_argument("--weight-decay", type=float_in(0.0), default=1e-4, help="AdamW weight decay (default 1e-4)")
     p.add_argument("--warmup", type=non_negative_int, default=150, help="warm-up steps")
     p.add_argument("--workers", type=non_negative_int, default=1,
                    help="DataLoader workers (1-2 on this machine)")
     p.add_argument("--threads", type=positive_int, default=1,
                    help="torch threads (1: on a shared 2-core machine, 2 threads measured 4x slower)")
-    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0, help="random seed (default 0)")
     p.add_argument("--max-images", type=positive_int, default=None, help="use at most this many train images")
-    p.add_argument("--log-every", type=positive_int, default=20)
-    p.add_argument("--ckpt-minutes", type=float_in(0.0), default=5.0)
-    p.add_argument("--no-augment", action="store_true")
-    p.add_argument("--eval-max-images", type=positive_int, default=None)
-    p.add_argument("--no-eval", action="store_true")
+    p.add_argument("--log-every", type=positive_int, default=20,
+                   help="steps per progress line and log.csv row (default 20)")
+    p.add_argument("--ckpt-minutes", type=float_in(0.0), default=5.0,
+                   help="minutes between OUT/last.pt checkpoints (default 5; 0: every step)")
+    p.add_argument("--no-augment", action="store_true", help="train without the paper's augmentation")
+    p.add_argument("--eval-max-images", type=positive_int, default=None,
+                   help="the held-out evaluation's images (default: the whole test part)")
+    p.add_argument("--no-eval", action="store_true", help="no held-out evaluation at the end")
     p.add_argument("--val-images", type=non_negative_int, default=0,
                    help="validation curve: evaluate this many held-out images, spread over the "
                         "split's test part, every --val-minutes of training (default 0: off)")
     p.add_argument("--val-minutes", type=float_in(0.01), default=10.0,
                    help="minutes of training between validation points (default 10; their time "
                         "is not counted in --minutes)")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="torch device (default cpu; cuda, cuda:0, ...)")
     p.add_argument("--init", default=None, metavar="WEIGHTS",
                    help="start from these detector weights (a path or a shipped name): fine-tuning")
     p.add_argument("--mix-data", default=None, metavar="DIR",
@@ -95,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--mix-data's layout (default ours)")
     p.add_argument("--mix-fraction", type=float_in(0.01, 0.99), default=0.5,
                    help="share of each epoch's samples from --mix-data (default 0.5)")
-    p.add_argument("--box-loss-weight", type=float_in(1e-6), default=1.0,
+    p.add_argument("--box-loss-weight", type=positive_float, default=1.0,
                    help="weight of the second stage's box-regression loss in the sum (default 1; "
                         "--resume keeps the run's)")
     p.add_argument("--set", dest="config_set", action="append", default=[], metavar="FIELD=VALUE",
@@ -170,6 +179,7 @@ def main(argv: list[str]) -> int:
             torch.device(args.device)
         except RuntimeError:
             raise UsageError(f"--device: {args.device!r} is not a torch device (cpu, cuda, cuda:0, ...)") from None
+        _check_data(args)
         opts = TrainOptions(**vars(args))
         try:
             train(opts, command=" ".join([PROG, *argv]))
@@ -178,6 +188,31 @@ def main(argv: list[str]) -> int:
         return 0
 
     return run(PROG, body)
+
+
+def _check_data(args) -> None:
+    """The parts the run reads (train; test for the held-out evaluation and --val-images; the
+    --mix-data train part), opened now with their annotation files: a corrupt or empty file, a
+    part without images or labels is refused before anything is written under OUT, and
+    skipped annotation lines are said once."""
+    from perception.datasets import open_dataset
+
+    parts = [(args.data, args.format, "train", "train on")]
+    if args.mix_data:
+        parts.append((args.mix_data, args.mix_format, "train", "mix in (--mix-data)"))
+    if not args.no_eval or args.val_images:       # may be empty: then no held-out evaluation (said)
+        parts.append((args.data, args.format, "test", None))
+    for data, fmt, part, verb in parts:
+        kw = {"object_map": args.object_map} if fmt == "cornell" and args.object_map and data == args.data else {}
+        try:
+            ds = open_dataset(data, fmt, args.split, part, **kw)
+        except ValueError as e:
+            msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise UsageError(msg if str(data) in msg else f"{data}: {msg}") from None
+        if verb is not None:
+            data_part(ds, data, f"{args.split}-wise {part} part", verb)
+        elif ds.scan is not None and ds.scan.skipped_line(data):
+            note(ds.scan.skipped_line(data))
 
 
 def _check_config(args) -> str:

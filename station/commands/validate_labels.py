@@ -7,11 +7,6 @@ import time
 
 from perception.reporting import write_json
 from station.commands import common
-from station.trials.label_validation import (
-    print_label_validation,
-    summarize_label_validation,
-    validate_labels,
-)
 
 PROG = "grasp-station validate-labels"
 
@@ -39,9 +34,16 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     objects = common.objects_arg(args.objects)
-    config = common.load_station_config(args.config)
     if args.json:
         common.output_file(args.json)
+    config = common.load_station_config(args.config)
+    common.check_meshes(objects)
+    from station.trials.label_validation import (
+        print_label_validation,
+        summarize_label_validation,
+        validate_labels,
+    )
+
     t0 = time.perf_counter()
     rs = validate_labels(args.placements, objects, args.seed, args.only, args.wall_limit, True,
                          config.to_yaml())
@@ -49,7 +51,7 @@ def _run(args) -> int:
         raise common.UsageError(f"--only {' '.join(args.only or [])}: matches no object")
     summary = summarize_label_validation(rs)
     print_label_validation(summary)
-    print(f"\n{len(rs)} executions in {time.perf_counter() - t0:.1f} s")
+    print(f"\n{common.plural(len(rs), 'execution')} in {time.perf_counter() - t0:.1f} s")
     if args.json:
         write_json(args.json, {"command": "validate-labels", "args": vars(args),
                                "summary": summary, "trials": rs})

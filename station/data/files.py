@@ -7,12 +7,13 @@ the same folder and renamed, so an interrupted run leaves whole files or none.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from perception.datasets.common import DatasetError, read_image_file
+from perception.datasets.synthetic import read_json_file
 from perception.reporting import atomic_path, write_json, write_text  # noqa: F401  (write_text: re-exported)
 
 PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3]
@@ -45,17 +46,32 @@ def sample_done(root: Path, iid: str) -> bool:
 
 
 def load_meta(root: Path, iid: str) -> dict:
-    return json.loads((Path(root) / "images" / f"{iid}.json").read_text())
+    """A sample's JSON; a missing, empty or corrupt one is a DatasetError naming the file."""
+    return read_json_file(Path(root) / "images" / f"{iid}.json")
 
 
 def load_sample(root: Path, iid: str) -> tuple[dict, np.ndarray, np.ndarray]:
     """(meta, RGB uint8, depth uint16 mm) of sample ``iid``."""
     d = Path(root) / "images"
     meta = load_meta(root, iid)
-    rgb = cv2.cvtColor(cv2.imread(str(d / f"{iid}_rgb.png"), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-    depth_mm = cv2.imread(str(d / f"{iid}_depth.png"), cv2.IMREAD_UNCHANGED)
+    rgb = cv2.cvtColor(read_image_file(d / f"{iid}_rgb.png", cv2.IMREAD_COLOR, "RGB image"), cv2.COLOR_BGR2RGB)
+    depth_mm = read_image_file(d / f"{iid}_depth.png", cv2.IMREAD_UNCHANGED, "depth image")
     return meta, rgb, depth_mm
 
 
 def load_manifest(root: Path) -> dict:
-    return json.loads((Path(root) / "manifest.json").read_text())
+    return read_json_file(Path(root) / "manifest.json", "dataset manifest")
+
+
+def check_samples(root: Path) -> int:
+    """Every finished sample JSON of ``root/images`` readable (a resume rebuilds the manifest
+    from them at the end: a corrupt one is refused now, naming it, before any work); their count."""
+    d = Path(root) / "images"
+    paths = sorted(d.glob("[0-9]*.json")) if d.is_dir() else []
+    for p in paths:
+        try:
+            read_json_file(p)
+        except DatasetError as e:
+            raise DatasetError(f"{e}; delete it (and its images) and re-run to make that sample "
+                               "again") from None
+    return len(paths)

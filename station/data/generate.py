@@ -66,6 +66,8 @@ from station.sim.placement import capture, new_scene, object_poses
 class SettingsMismatchError(ValueError):
     """The output folder holds a dataset generated with other settings (resuming would mix data)."""
 
+    bad_input = True    # the command line prints it as one line, exit status 2
+
 
 def _grasp_record(g: Grasp, extra: dict) -> dict:
     d = g.to_dict()
@@ -314,6 +316,7 @@ def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
     engine = engine or Engine()
     root = Path(cfg.out)
     check_resume(cfg, engine)
+    files.check_samples(root)       # a resume: the finished samples must be readable
     (root / "images").mkdir(parents=True, exist_ok=True)
     for stale in (root / "images").glob(".*.tmp*"):
         stale.unlink()      # a killed run's half-written file (samples are renamed into place)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from perception.datasets.common import DatasetError
 from station.data import files
 from station.data.spec import object_spec
 
@@ -43,9 +44,13 @@ def validate_free_gripper(root: Path, n_pos: int = 40, n_neg: int = 40, seed: in
         if len(pos_trials) >= n_pos and len(neg_trials) >= n_neg:
             break
         meta = files.load_meta(root, iid)
-        objs = [(object_spec(int(o["object_id"]), gen_seed), np.asarray(o["X_WO"])) for o in meta["objects"]]
-        g3p = [Grasp3D.from_dict(d) for d in meta.get("grasps_3d", [])]
-        g3n = [Grasp3D.from_dict(d) for d in meta.get("negatives_3d", [])]
+        try:
+            objs = [(object_spec(int(o["object_id"]), gen_seed), np.asarray(o["X_WO"])) for o in meta["objects"]]
+            g3p = [Grasp3D.from_dict(d) for d in meta.get("grasps_3d", [])]
+            g3n = [Grasp3D.from_dict(d) for d in meta.get("negatives_3d", [])]
+        except (KeyError, TypeError, ValueError, IndexError) as e:
+            raise DatasetError(f"{root / 'images' / (iid + '.json')}: not a sample of a generated dataset "
+                               f"({type(e).__name__}: {str(e)[:80]})") from None
         for lst, out, cap in ((g3p, pos_trials, n_pos), (g3n, neg_trials, n_neg)):
             if len(out) >= cap or not lst:
                 continue

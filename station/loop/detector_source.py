@@ -5,7 +5,7 @@
 ``Detector.from_pretrained``), or any Detector instance (an untrained ``Detector.from_config`` for
 plumbing tests, a checkpoint path via ``weights``). ``grasps(observation)`` runs
 ``detect(rgb, depth_m)`` on the camera images only (never the label image nor ``extra``), NaN depth
-= missing, and returns the ranked list (best first). The station registers it as "detector"
+= missing, and returns the ranked list (best first). It is the station's source "detector"
 (station/loop/sources.py).
 """
 
@@ -35,7 +35,7 @@ class DetectorGraspSource:
 
 
 def default_weights_available() -> bool:
-    from perception.detector import DEFAULT_WEIGHTS
+    from perception.weights import resolve_weights
 
-    return Path(DEFAULT_WEIGHTS).is_file()
+    return resolve_weights(None).is_file()
 

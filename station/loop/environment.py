@@ -22,20 +22,19 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from planning.backprojection import BackprojectionParams
-from planning.grasp_source import make_source
 from planning.motion import ArmModel, MotionParams, MotionPlanner
 from station.labels.oracle import GroundTruth
-from station.loop import sources  # noqa: F401  (registers the station's grasp sources)
 from station.loop.detector_system import add_detector
 from station.loop.pick_fsm import PickParams, PickStateMachine, PickStatus
 from station.loop.selector import GraspSelectorSystem
+from station.loop.sources import make_source
 from station.sim import placement
 from station.sim.bin import BinSpec, build_station_with_bin
 from station.sim.config import StationConfig
 
 
 def resolve_source(source: Any, seed: int = 0, options: dict | None = None):
-    """A GraspSource (or Detector) as is; a registered name instantiated with ``seed``."""
+    """A GraspSource (or Detector) as is; a name (station/loop/sources.py) built with ``seed``."""
     if isinstance(source, str):
         return make_source(source, seed=seed, **(options or {}))
     return source
@@ -44,8 +43,8 @@ def resolve_source(source: Any, seed: int = 0, options: dict | None = None):
 class ClosedLoopPickEnvironment:
     """The closed-loop diagram, reused across trials / clearings (fresh context per ``reset``).
 
-    ``source``: a GraspSource, a registered source name, or a ``perception.detector.Detector``:
-    the default of every fresh context.
+    ``source``: a GraspSource, a source name (station/loop/sources.py), or a
+    ``perception.detector.Detector``: the default of every fresh context.
     """
 
     def __init__(self, config: StationConfig | None = None, objects=None, source="oracle", *,

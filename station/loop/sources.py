@@ -1,33 +1,39 @@
-"""The station's own grasp sources, registered with planning's registry when this module loads.
+"""The station's grasp sources, by name: the one table (:data:`SOURCES`) and ``make_source``.
 
-Planning registers what it can build itself (``geometric``, ``static``); the learned detector and
-the ground-truth oracle live up here, so the station adds them (a lower layer never names them).
-The peer detectors ``ggcnn`` and ``grconvnet`` (pixel-wise grasp maps, perception's ``peers``
-package) are wrapped like the detector; their weights are models/detector/ggcnn.pt and
-models/detector/grconvnet.pt unless the option ``weights`` names another file.
+    from station.loop.sources import make_source, source_names
+    src = make_source("oracle", seed=0)            # a GraspSource (planning/grasp_source.py)
+
+The composition root builds every source by name from the explicit table below (nothing
+registers itself on import): planning's own ``geometric`` and ``static``, the learned
+``detector`` (station/loop/detector_source.py), the ground-truth ``oracle``
+(station/labels/oracle.py), and the peer detectors ``ggcnn`` and ``grconvnet`` (pixel-wise grasp
+maps, perception's ``peers`` package), wrapped like the detector. A source's weights are the
+option ``weights`` (a path or a shipped name), by default its shipped weights of the same name
+(perception/weights.py). A new source is one entry of :data:`SOURCES`.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from planning.grasp_source import GraspSource, register_source
+from perception.weights import resolve_weights
+from planning.grasp_source import Factory, GraspSource, StaticGraspSource
 
-PEER_SOURCES = ("ggcnn", "grconvnet")
+PEER_SOURCES = ("ggcnn", "grconvnet")     # each loads the shipped weights of its name by default
 
 
 def peer_weights(name: str, weights: str | Path | None = None) -> Path:
     """The weights file a peer source loads: ``weights`` (a path, or a shipped name), by default
-    the shipped models/detector/NAME.pt."""
-    from perception.detector import DEFAULT_WEIGHTS
+    the shipped weights named like the source (models/detector/NAME.pt)."""
+    return resolve_weights(name if weights is None else weights)
 
-    shipped = DEFAULT_WEIGHTS.parent / f"{weights or name}.pt"
-    if weights is None:
-        return shipped
-    p = Path(weights)
-    if not p.exists() and p.name == str(weights) and shipped.is_file():
-        return shipped
-    return p
+
+# The factories import what they build when called: the table itself loads no network, simulator
+# or point-cloud code (a command's --help and argument checks stay fast).
+def _geometric(**options) -> GraspSource:
+    from planning.geometric import GeometricGraspSource
+
+    return GeometricGraspSource(**options)
 
 
 def _detector(**options) -> GraspSource:
@@ -36,7 +42,7 @@ def _detector(**options) -> GraspSource:
     return DetectorGraspSource(**options)
 
 
-def _peer(name: str):
+def _peer(name: str) -> Factory:
     def factory(**options) -> GraspSource:
         from perception.peers import load_map_detector
         from station.loop.detector_source import DetectorGraspSource
@@ -57,7 +63,22 @@ def _oracle(**options) -> GraspSource:
     return OracleGraspSource(**options)
 
 
-register_source("detector", _detector, replace=True)
-register_source("oracle", _oracle, replace=True)
-for _name in PEER_SOURCES:
-    register_source(_name, _peer(_name), replace=True)
+SOURCES: dict[str, Factory] = {
+    "detector": _detector,
+    "geometric": _geometric,
+    "ggcnn": _peer("ggcnn"),
+    "grconvnet": _peer("grconvnet"),
+    "oracle": _oracle,
+    "static": StaticGraspSource,
+}
+
+
+def source_names() -> list[str]:
+    return sorted(SOURCES)
+
+
+def make_source(name: str, **options) -> GraspSource:
+    """The grasp source ``name`` (an entry of :data:`SOURCES`), built with ``options``."""
+    if name not in SOURCES:
+        raise ValueError(f"unknown grasp source {name!r}; choose from {source_names()}")
+    return SOURCES[name](**options)

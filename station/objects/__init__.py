@@ -2,7 +2,8 @@
 
 Modules, lowest first: spec (ObjectSpec, ids, contact constants, cache root), meshes (convex parts,
 their union), household, categories (seeded generators of new instances per class),
-random_shapes, user_meshes (files, V-HACD), sdf (Drake), resolve.
+random_shapes, user_meshes (files, V-HACD), sdf (Drake), resolve, sample_meshes (mesh files like
+the ones users bring: the soak's and the tests').
 """
 
 from station.objects.categories import CATEGORIES, category_object, category_objects

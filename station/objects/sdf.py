@@ -36,8 +36,10 @@ def _write_obj(mesh: trimesh.Trimesh, path: Path):
     write_text(path, "\n".join(lines) + "\n")
 
 
-def _write_textured_obj(mesh: trimesh.Trimesh, image, kd, d: Path, stem: str = "visual"):
-    """``stem``.obj (v, vt, vn, ``f v/vt/vn``) + ``stem``.mtl (Kd, map_Kd) + ``stem``.png in ``d``.
+def write_textured_obj(mesh: trimesh.Trimesh, image, kd, d: Path, stem: str = "visual") -> Path:
+    """``stem``.obj (v, vt, vn, ``f v/vt/vn``) + ``stem``.mtl (Kd, map_Kd) + ``stem``.png in ``d``;
+    returns the OBJ's path. The project's one textured-OBJ writer (the SDF cache, and the sample
+    user meshes of station/objects/sample_meshes.py).
 
     What Drake's RenderEngineVtk (and Meshcat) read from an OBJ: tinyobjloader, one material,
     a PNG diffuse map, texture coordinates on every face corner, normals on every vertex."""
@@ -56,6 +58,7 @@ def _write_textured_obj(mesh: trimesh.Trimesh, image, kd, d: Path, stem: str = "
     write_text(d / f"{stem}.mtl", f"newmtl textured\nKa 0 0 0\nKd {kd[0]:.6g} {kd[1]:.6g} {kd[2]:.6g}\n"
                                   f"Ks 0.1 0.1 0.1\nNs 10\nd 1\nillum 2\nmap_Kd {stem}.png\n")
     write_text(d / f"{stem}.obj", "\n".join(lines) + "\n")
+    return d / f"{stem}.obj"
 
 
 def _texture(spec: ObjectSpec):
@@ -97,7 +100,7 @@ def write_object_sdf(spec: ObjectSpec, cache_dir: Path | None = None,
         return d
     d.mkdir(parents=True, exist_ok=True)
     if look is not None:
-        _write_textured_obj(look.mesh, look.image, look.base_rgba, d)
+        write_textured_obj(look.mesh, look.image, look.base_rgba, d)
     else:
         _write_obj(spec.visual_mesh, d / "visual.obj")
     for i, p in enumerate(spec.collision_pieces):

@@ -54,6 +54,9 @@ class ObjectSpec:
     rgba: tuple
     source: str                                 # "household" | "random" | "user" | "category/mug"
     notes: tuple = field(default=())            # free-form provenance, e.g. how the mass was found
+    # what the user should be told about their file, one line each (a unit conversion, a mass
+    # from the convex hull): said once by the command that loads it, never by the library
+    notices: tuple = field(default=())
     # what made it, JSON-ready (e.g. {"generator": "category/mug", "index": 7, "seed": 0,
     # "params": {...}}); None when unknown. Not part of content_hash. Do not mutate.
     generator: dict | None = None

@@ -11,7 +11,6 @@ import json
 import logging
 import os
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,8 +63,7 @@ def convex_decomposition_cached(mesh: trimesh.Trimesh, cache_dir: Path | None = 
             if len(p.faces) >= 4 and p.volume > 1e-12:
                 pieces.append(convex_hull_of(p.vertices))
     except Exception as e:                                        # noqa: BLE001
-        warnings.warn(f"{label}: convex decomposition failed ({e}); using its convex hull",
-                      RuntimeWarning)
+        log.info("%s: convex decomposition failed (%s); using its convex hull", label, e)
         pieces, failed = [], True
     else:
         failed = False
@@ -73,8 +71,7 @@ def convex_decomposition_cached(mesh: trimesh.Trimesh, cache_dir: Path | None = 
     method = "vhacd"
     if not pieces:
         if not failed:
-            warnings.warn(f"{label}: convex decomposition gave no pieces; using its convex hull",
-                          RuntimeWarning)
+            log.info("%s: convex decomposition gave no pieces; using its convex hull", label)
         pieces = [mesh.convex_hull]
         method = "convex hull"
     else:
@@ -299,7 +296,9 @@ def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 6
     * Appearance: a texture (uv + image) is kept for the visual OBJ (OBJ + MTL + PNG, see
       station.objects.sdf); vertex / face colours or a material colour become the object's
       mean rgba (Drake's OBJ path has no per-vertex colour).
-    Each assumption is one log line (INFO, WARNING for the hull mass)."""
+    Each assumption is a log line (INFO: a library never prints) and a note; the ones a user
+    must hear (a unit conversion, glTF's axes turned, a mass from a hull, a suspicious size) are
+    also the spec's ``notices``, one line each, which the command line says once per run."""
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     if scale is not None and (not np.isfinite(scale) or scale <= 0):
@@ -313,17 +312,20 @@ def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 6
         m, loaded = _load_mesh_file(path)
         T = np.eye(4)
         notes = [f"file={path}"]
+        notices = []
         if path.suffix.lower() in _Y_UP_FORMATS:
             T = Y_UP_TO_Z_UP @ T
             notes.append("glTF +Y up turned to +Z up")
-            log.info("%s: glTF is +Y up; turned +90 deg about x so its +Y is our +Z", path)
+            notices.append(f"{path}: glTF is +Y up; turned +90 deg about x so its +Y is our +Z")
+            log.info("%s", notices[-1])
         s = 1.0 if scale is None else float(scale)
         raw_len = float(np.ptp(m.vertices, axis=0).max())
         if not explicit and units == "auto" and raw_len > MILLIMETRE_EXTENT_M:
             s = 0.001
             notes.append("units: millimetres (auto)")
-            log.info("%s: %.4g units long, so taken to be in millimetres: scaled by 0.001 "
-                     "(give an explicit scale to override)", path, raw_len)
+            notices.append(f"{path}: {raw_len:.4g} units long, so taken to be in millimetres: scaled "
+                           "by 0.001 (give another scale to override, e.g. --scale 0.01 for centimetres)")
+            log.info("%s", notices[-1])
         notes.append(f"scale={s:g}")
         if s != 1.0:
             T = np.diag([s, s, s, 1.0]) @ T
@@ -339,8 +341,9 @@ def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 6
             volume, com, _ = mass_properties(m)
             how = "its convex hull" if n_parts <= 1 else "each part (watertight: its volume, open: its hull)"
             notes.append(f"mass from {how} (mesh not watertight)")
-            log.warning("%s: mesh is not watertight after welding seams; mass and centre of mass "
-                        "from %s", path, how)
+            notices.append(f"{path}: mesh is not watertight after welding seams; mass and centre of "
+                           f"mass from {how}")
+            log.info("%s", notices[-1])
         if volume <= 0:
             raise ValueError(f"{path}: mesh has no volume")
         ext = m.extents
@@ -349,8 +352,9 @@ def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 6
                 f"{path}: object is {ext.max():.3f} m long after scale={s:g}, too large for the "
                 f"table; wrong units? (use the scale option)")
         if ext.max() > 1.0 or ext.max() < 0.005:
-            warnings.warn(f"{path}: object is {ext.max():.3f} m long after scale={s:g}; "
-                          f"wrong units? (use the scale option)", RuntimeWarning)
+            notices.append(f"{path}: object is {ext.max():.3f} m long after scale={s:g}; wrong units? "
+                           "(use the scale option)")
+            log.info("%s", notices[-1])
         m.apply_translation(-com)
         T = trimesh.transformations.translation_matrix(-com) @ T
         pieces, method, dt, n_solid = _collision_pieces(m, cache_dir, str(path))
@@ -359,6 +363,8 @@ def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 6
             log.info("%s: %d disconnected parts kept as one rigid body (collision: the union of "
                      "%d parts' convex pieces; split the file for separate objects)",
                      path, n_parts, n_solid)
+        if method.startswith("convex hull") and n_solid <= MAX_DECOMPOSED_PARTS:
+            notices.append(f"{path}: convex decomposition gave nothing; collision from its convex hull")
         n_raw = len(pieces)
         pieces = split_convex_pieces(pieces)
         notes.append(f"collision: {method}, {n_raw} pieces ({len(pieces)} after splitting), "
@@ -377,5 +383,6 @@ def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 6
         stem = safe_name(path.stem) or "mesh"
         specs.append(ObjectSpec(name=f"user/{stem}", object_id=USER_ID_BASE + i, visual_mesh=m,
                                 collision_pieces=pieces, mass_kg=density_kg_m3 * volume,
-                                rgba=rgba, source="user", notes=tuple(notes)))
+                                rgba=rgba, source="user", notes=tuple(notes),
+                                notices=tuple(notices)))
     return specs

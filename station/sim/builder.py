@@ -63,7 +63,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import StateInterpolatorWithDiscreteDerivative
 from pydrake.systems.sensors import RgbdSensor
 
-from planning import MODELS_DIR
+from perception import MODELS_DIR
 from planning.gripper import WSG50
 from station.objects import add_object_to_plant, resolve_objects
 from station.objects.spec import safe_name

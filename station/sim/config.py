@@ -20,6 +20,7 @@ of a 0.32 m square workspace at (0.55, 0, 0), looking straight down (optical axi
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,12 +35,59 @@ from pydrake.visualization import VisualizationConfig
 
 from perception.camera import CameraIntrinsics
 from planning.motion import IIWA_HOME_Q
+from station.sim.limits import FIELDS
 
 # The table top is the world's z = 0 plane (models/table.sdf); the robot base stands on it.
 TABLE_Z = 0.0
 RENDERER = "vtk"
 # Compliant objects' modulus (Pa) when contact is hydroelastic (objects and test boxes alike).
 OBJECT_HYDROELASTIC_MODULUS_PA = 2e6
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_number_types(text: str) -> None:
+    """The number fields of FIELDS in a config's YAML, read before Drake's loader: a float where
+    an integer goes (``count: 2.5``, ``seed: 1e9``) or text where a number goes is a ValueError
+    naming the field (Drake's loader says ``invalid literal for int()`` without one). Drake's
+    tags (``!Rpy``, ``!FocalLength``, ...) are read as plain mappings here."""
+    import yaml
+
+    class _Loader(yaml.SafeLoader):
+        pass
+
+    def any_tag(loader, suffix, node):
+        if isinstance(node, yaml.MappingNode):
+            return loader.construct_mapping(node)
+        if isinstance(node, yaml.SequenceNode):
+            return loader.construct_sequence(node)
+        return loader.construct_scalar(node)
+
+    _Loader.add_multi_constructor("!", any_tag)
+    try:
+        d = yaml.load(text, _Loader)
+    except yaml.YAMLError:
+        return                      # Drake's loader says where
+    if not isinstance(d, dict):
+        return
+    for name, r in FIELDS.items():
+        part, attr = name.split(".")
+        section = d.get(part)
+        if not isinstance(section, dict) or attr not in section:
+            continue
+        v = section[attr]
+        if isinstance(v, str):
+            try:
+                v = float(v) if r.kind is float else int(v)
+            except ValueError:
+                pass
+        if r.kind is int and (isinstance(v, bool) or not isinstance(v, int)):
+            raise ValueError(f"{name}: expected an integer, got {section[attr]!r}")
+        if r.kind is float and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            raise ValueError(f"{name}: expected a number, got {section[attr]!r}")
+        r.check(float(v) if r.kind is float else v, name)
 
 
 def default_plant() -> MultibodyPlantConfig:
@@ -102,19 +150,70 @@ class StationConfig:
         self.check()
 
     def check(self) -> None:
-        """Refuse values the station cannot run with (ValueError naming the field)."""
-        if len(self.robot.iiwa_home_q) != 7:
-            raise ValueError("robot.iiwa_home_q: expected 7 joint angles")
-        if not 0 < self.camera.z_near < self.camera.z_far:
-            raise ValueError(f"camera: expected 0 < z_near < z_far, got {self.camera.z_near}, "
-                             f"{self.camera.z_far}")
+        """Refuse values the station cannot run with (ValueError naming the field). A number is
+        checked with the Range of station/sim/limits.py that its flag uses too (``scene --seed``
+        and ``scene: {seed: ...}`` refuse the same values, NaN and inf included)."""
+        for name, r in FIELDS.items():
+            part, attr = name.split(".")
+            r.check(getattr(getattr(self, part), attr), name)
+        s, cam, robot = self.scene, self.camera, self.robot
+        q = list(robot.iiwa_home_q)
+        if len(q) != 7 or not all(_finite(v) for v in q):
+            raise ValueError("robot.iiwa_home_q: expected 7 finite joint angles")
+        if not 0 < cam.z_near < cam.z_far:
+            raise ValueError(f"camera: expected 0 < z_near < z_far, got {cam.z_near}, {cam.z_far}")
+        if not 0 < cam.clipping_near < cam.clipping_far:
+            raise ValueError(f"camera: expected 0 < clipping_near < clipping_far, got {cam.clipping_near}, "
+                             f"{cam.clipping_far}")
+        focal = cam.focal
+        if isinstance(focal, CameraConfig.FocalLength):
+            for axis in ("x", "y"):
+                v = getattr(focal, axis)
+                if v is not None and not (_finite(v) and v > 0):
+                    raise ValueError(f"camera.focal.{axis}: {v} is out of range: expected a number greater than 0")
+            if focal.x is None and focal.y is None:
+                raise ValueError("camera.focal: expected x and/or y")
+        else:
+            for axis in ("x", "y"):
+                v = getattr(focal, axis)
+                if v is not None and not (_finite(v) and 0 < v < 180):
+                    raise ValueError(f"camera.focal.{axis}: {v} is out of range: expected degrees "
+                                     "greater than 0 and less than 180")
+        for axis in ("center_x", "center_y"):
+            v = getattr(cam, axis)
+            if v is not None and not _finite(v):
+                raise ValueError(f"camera.{axis}: {v} is not a finite number")
+        if cam.output_delay >= 1.0 / cam.fps:
+            raise ValueError(f"camera.output_delay: {cam.output_delay} is out of range: expected less "
+                             f"than 1 / fps = {1.0 / cam.fps:g} s")
+        if not cam.name or not cam.renderer_name:
+            raise ValueError("camera: expected a name and a renderer_name (non-empty)")
         if self.plant.time_step <= 0:
             raise ValueError("plant.time_step: expected > 0 (the station is a discrete plant)")
-        if not isinstance(self.camera.renderer_class, RenderEngineVtkParams):
+        if not isinstance(cam.renderer_class, RenderEngineVtkParams):
             raise ValueError("camera.renderer_class: expected !RenderEngineVtkParams (the station "
                              "renders with VTK, headless)")
-        if not 0 <= self.scene.count <= 10:
-            raise ValueError(f"scene.count: expected 0-10 objects, got {self.scene.count}")
+        if not isinstance(s.objects, list) or not s.objects or not all(isinstance(o, str) and o
+                                                                        for o in s.objects):
+            raise ValueError(f"scene.objects: expected a non-empty list of household, random, "
+                             f"categories or mesh file paths, got {s.objects!r}")
+        if len(s.workspace_center) != 2 or not all(_finite(v) for v in s.workspace_center):
+            raise ValueError("scene.workspace_center: expected 2 finite numbers (x, y in metres)")
+        if len(s.table_rgba) != 4 or not all(_finite(v) and 0 <= v <= 1 for v in s.table_rgba):
+            raise ValueError("scene.table_rgba: expected 4 numbers from 0 to 1")
+
+    def check_with_drake(self) -> None:
+        """What only Drake can say: the plant config as AddMultibodyPlant reads it (contact model
+        names, tolerances), in a throwaway builder. A failed Drake check is a ValueError naming
+        ``plant`` (Drake raises RuntimeError, or SystemExit for a failed condition)."""
+        from pydrake.multibody.plant import AddMultibodyPlant
+        from pydrake.systems.framework import DiagramBuilder
+
+        try:
+            AddMultibodyPlant(self.plant, DiagramBuilder())
+        except (RuntimeError, ValueError, SystemExit) as e:
+            text = str(e).strip().splitlines()
+            raise ValueError(f"plant: {text[0] if text else type(e).__name__}") from None
 
     # ------------------------------------------------------------------ derived
     @property
@@ -165,12 +264,21 @@ class StationConfig:
     @classmethod
     def from_yaml_text(cls, text: str, where: str = "station config") -> "StationConfig":
         """Parse YAML text; a wrong field, type or value raises ValueError naming ``where``."""
+        if not text.strip():
+            raise ValueError(f"{where}: empty file, expected a YAML mapping of StationConfig fields "
+                             "(scene, plant, camera, robot, visualization)")
         try:
+            _check_number_types(text)
             config = yaml_load_typed(schema=cls, data=text)
             config.check()          # the loader sets fields after construction
+            config.check_with_drake()
             return config
-        except (RuntimeError, ValueError, TypeError) as e:
-            raise ValueError(f"{where}: {str(e).splitlines()[0]}") from None
+        except AssertionError:      # Drake's loader: a section that is not a mapping
+            raise ValueError(f"{where}: expected a mapping of fields in each section (scene, plant, "
+                             "camera, robot, visualization)") from None
+        except (RuntimeError, ValueError, TypeError, SystemExit) as e:
+            first = str(e).strip().splitlines()
+            raise ValueError(f"{where}: {first[0] if first else type(e).__name__}") from None
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "StationConfig":

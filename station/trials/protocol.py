@@ -12,8 +12,8 @@ import sys
 import time
 from dataclasses import dataclass
 
-from planning.grasp_source import GraspSource, make_source
-from station.loop import sources  # noqa: F401  (registers the station's grasp sources)
+from planning.grasp_source import GraspSource
+from station.loop.sources import make_source
 from station.objects import CATEGORIES, ObjectSpec, resolve_objects
 from station.runtime.jobs import JobFailure, map_jobs
 from station.sim.config import StationConfig
