@@ -488,6 +488,8 @@ def test_duplicated_work_in_lists_is_refused(capsys, tmp_path, monkeypatch):
     one_line_error(capsys, cli(["bench", "station", "--contact", "point", "point"]), "--contact", "twice")
     one_line_error(capsys, cli(["dataset", "--out", "d", "--export", "cornell", "--export", "cornell"]),
                    "--export", "twice")
+    one_line_error(capsys, cli(["bench", "detector", "--backends", "torch,torch"]), "--backends", "twice")
+    one_line_error(capsys, cli(["bench", "detector", "--peers", "ggcnn,ggcnn"]), "--peers", "twice")
 
 
 def test_pick_has_no_progress(tmp_path):
@@ -637,3 +639,22 @@ def test_eval_names_the_weights_it_evaluates(capsys, toy):
 def test_plurals():
     assert common.plural(1, "object") == "1 object" and common.plural(2, "trial") == "2 trials"
     assert common.plural(0, "trial") == "0 trials"
+
+
+def test_pick_and_clear_read_the_configs_objects(capsys, tmp_path, monkeypatch):
+    # --config's scene.objects is what pick and clear place when --objects is not given (it was
+    # ignored without a word): a missing mesh there is named with the file and the field
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "c.yaml").write_text("scene: {objects: [nowhere.obj]}\n")
+    for cmd in ("pick", "clear"):
+        one_line_error(capsys, cli([cmd, "--config", "c.yaml"]), "nowhere.obj")
+    # the flag still wins over the config
+    one_line_error(capsys, cli(["pick", "--config", "c.yaml", "--objects", "elsewhere.obj"]), "elsewhere.obj")
+
+
+def test_the_protocol_scales_user_meshes_by_the_configs_object_scale(tmp_path):
+    from station.objects.sample_meshes import write_user_mesh_files
+    from station.trials.protocol import object_set
+    paths = [str(p) for p in write_user_mesh_files(tmp_path).values()][:1]
+    a, b = object_set(paths, 0)[0], object_set(paths, 0, scale=2.0)[0]
+    assert b.visual_mesh.extents == pytest.approx(2.0 * a.visual_mesh.extents)

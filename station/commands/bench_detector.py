@@ -57,7 +57,7 @@ def peer_list(text: str) -> list[str]:
     names = [t.strip() for t in text.split(",") if t.strip()]
     if not names:
         raise argparse.ArgumentTypeError(f"expected checkpoints or ggcnn / grconvnet, comma separated, got {text!r}")
-    return list(dict.fromkeys(names))
+    return _once(names, text)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -86,7 +86,15 @@ def backend_list(text: str) -> list[str]:
     bad = [n for n in names if n not in ("torch", "onnx")]
     if not names or bad:
         raise argparse.ArgumentTypeError(f"expected torch and/or onnx, comma separated, got {text!r}")
-    return list(dict.fromkeys(names))
+    return _once(names, text)
+
+
+def _once(names: list[str], text: str) -> list[str]:
+    """A comma list with no name given twice (timing one twice says nothing new)."""
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise argparse.ArgumentTypeError(f"{', '.join(twice)} given twice in {text!r}; give each once")
+    return names
 
 
 def main(argv: list[str]) -> int:

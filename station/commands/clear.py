@@ -30,7 +30,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--source", default="detector", choices=source_names(),
                    help="grasp source (default: detector = the shipped weights)")
     common.add_weights(p)
-    common.add_objects(p)
+    common.add_objects(p, default=None)
     common.add_seed(p)
     p.add_argument("--seeds", nargs="+", type=common.seed_int, default=None, metavar="S",
                    help="one table per seed, run as jobs (overrides --seed; each seed once)")
@@ -55,8 +55,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
-    objects = common.objects_arg(args.objects)
-    common.object_count(objects, args.count)
     if args.seeds is not None:
         common.no_duplicates("--seeds", args.seeds, "seed")
     if args.json:
@@ -64,6 +62,8 @@ def _run(args) -> int:
     if args.record:
         common.output_file(args.record)
     cfg = common.load_station_config(args.config)
+    objects = common.config_objects(args.objects, cfg, args.config)
+    common.object_count(objects, args.count)
     source_options = sources_weights([args.source], args.weights).get(args.source, {})
     if args.seeds is not None and (args.meshcat or args.record):
         raise common.UsageError("--seeds cannot be combined with --meshcat or --record (one table only)")

@@ -115,10 +115,21 @@ def add_json(p: argparse.ArgumentParser, default: str | None = None) -> None:
                    help="write the results here" + (f" (default {default})" if default else ""))
 
 
-def add_objects(p: argparse.ArgumentParser, default: tuple[str, ...] = ("household",)) -> None:
-    p.add_argument("--objects", nargs="+", default=list(default),
+def add_objects(p: argparse.ArgumentParser, default: tuple[str, ...] | None = ("household",)) -> None:
+    """``--objects``; ``default`` None: the ``--config``'s ``scene.objects`` (household unless set),
+    read with :func:`config_objects`."""
+    p.add_argument("--objects", nargs="+", default=list(default) if default else None,
                    help="'household' (the ten fixed objects), 'random' (seeded shapes), 'categories' "
-                        "(new instances of 16 everyday classes) or mesh files (OBJ, STL, PLY, GLB)")
+                        "(new instances of 16 everyday classes) or mesh files (OBJ, STL, PLY, GLB)"
+                        + ("" if default else "; default: --config's scene.objects, else household"))
+
+
+def config_objects(values: list[str] | None, cfg, config_path: str | None):
+    """``--objects`` when given, else the config's ``scene.objects``, checked as :func:`objects_arg`
+    checks the flag (an error names the file and the field)."""
+    if values is not None:
+        return objects_arg(values)
+    return objects_arg(cfg.scene.objects, f"{config_path}: scene.objects" if config_path else "--objects")
 
 
 def add_weights(p: argparse.ArgumentParser) -> None:

@@ -29,7 +29,7 @@ def parser() -> argparse.ArgumentParser:
                    help="comma-separated sources compared in one run on the same seeds, e.g. "
                         "detector,oracle,geometric (overrides --source)")
     common.add_weights(p)
-    common.add_objects(p)
+    common.add_objects(p, default=None)
     p.add_argument("--only", nargs="*", default=None, help="only objects whose name contains these")
     p.add_argument("--trials", type=common.positive_int, default=10,
                    help="placements per object (default 10)")
@@ -68,15 +68,15 @@ def _run(args) -> int:
     if len(set(seeds)) < len(seeds):
         raise common.UsageError(f"--seeds {' '.join(map(str, seeds))}: a seed set given twice "
                                 "would count its trials twice")
-    objects = common.objects_arg(args.objects)
     if args.json:
         common.output_file(args.json)
     if args.record:
         common.output_file(args.record)
     config = common.load_station_config(args.config)
+    objects = common.config_objects(args.objects, config, args.config)
     options = sources_weights(sources, args.weights)
     ray = common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))
-    common.check_meshes(objects)
+    common.check_meshes(objects, config.scene.object_scale)
     from station.trials.report import (
         print_source_comparison,
         print_summary,

@@ -23,15 +23,16 @@ from station.trials.executors import ClosedLoopExecutor, OpenLoopExecutor
 from station.trials.judge import PickOutcome, PickTrialResult, trial_seed
 
 
-def object_set(objects_arg, seed: int) -> list[ObjectSpec]:
+def object_set(objects_arg, seed: int, scale: float = 1.0) -> list[ObjectSpec]:
     """The protocol's objects: 'household' (all ten), 'random' (ten, by seed), 'categories' (one
-    new instance of each of the 16 classes) or mesh paths."""
+    new instance of each of the 16 classes) or mesh paths (scaled by ``scale``: the config's
+    ``scene.object_scale``)."""
     if isinstance(objects_arg, str) and objects_arg in ("household", "random"):
         return resolve_objects(objects_arg, 10, seed)
     if objects_arg == "categories":
         return resolve_objects(objects_arg, len(CATEGORIES), seed)
     paths = [objects_arg] if isinstance(objects_arg, str) else list(objects_arg)
-    return resolve_objects(paths, len(paths), seed)
+    return resolve_objects(paths, len(paths), seed, scale=scale)
 
 
 def make_executor(closed_loop: bool, config: StationConfig, spec: ObjectSpec, meshcat=None):
@@ -72,9 +73,9 @@ def _job(job: TrialJob) -> dict:
     """One trial in a worker process (station per object and source per name kept)."""
     if job.obj_index not in _WORKER_EXECUTORS:
         _WORKER_EXECUTORS.clear()  # one station per worker at a time: memory stays flat
-        spec = object_set(job.objects_arg, job.seed)[job.obj_index]
-        _WORKER_EXECUTORS[job.obj_index] = make_executor(
-            job.closed_loop, _config(job.config_yaml), spec)
+        cfg = _config(job.config_yaml)
+        spec = object_set(job.objects_arg, job.seed, cfg.scene.object_scale)[job.obj_index]
+        _WORKER_EXECUTORS[job.obj_index] = make_executor(job.closed_loop, cfg, spec)
     executor = _WORKER_EXECUTORS[job.obj_index]
     key = _source_key(job)
     if key not in _WORKER_SOURCES:
@@ -92,7 +93,7 @@ def run_protocol(objects_arg="household", trials: int = 10, policies=("top1",), 
                  ray_address: str | None = None, source_options: dict | None = None) -> list[dict]:
     """Every (policy, object, trial) job; results in job order whatever the number of workers.
     ``source_options``: passed to the source's factory (``make_source``), e.g. ``weights``."""
-    specs = object_set(objects_arg, seed)
+    specs = object_set(objects_arg, seed, _config(config_yaml).scene.object_scale)
     options = {k: v for k, v in (source_options or {}).items() if v is not None} or None
     jobs = [TrialJob(i, k, seed, policy, source, objects_arg, config_yaml, wall_limit_s, closed_loop,
                      options)
