@@ -239,7 +239,7 @@ def test_eval_command_part_all(tmp_path, capsys):
 
 @needs_data
 def test_shipped_cornell_model_finds_real_grasps():
-    # the shipped real-image model (models/detector/CORNELL_RGB_MODEL_CARD.md: 92.1 % top-1 on the
+    # the shipped real-image model (models/detector/CORNELL_RGB_MODEL_CARD.md: 93.0 % top-1 on the
     # 976 image-wise test images) on the first 40 of them: well above chance, RGB only
     from perception.detector import Detector
 
@@ -251,7 +251,7 @@ def test_shipped_cornell_model_finds_real_grasps():
         s = ds[k]
         grasps = det.detect(s.rgb, None)
         hits += bool(grasps) and matches_any(grasps[0], s.grasps)
-    assert hits >= 24, hits            # >= 60 % (measured 92.1 % on the whole split)
+    assert hits >= 24, hits            # >= 60 % (measured 93.0 % on the whole split)
 
 
 @needs_data
