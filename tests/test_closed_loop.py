@@ -305,3 +305,84 @@ def test_a_new_closed_loop_environment_draws_its_first_capture_like_every_later_
     first, again = capture(), capture()
     assert np.array_equal(first.rgb, again.rgb)
     assert np.array_equal(first.depth_m, again.depth_m, equal_nan=True)
+
+
+
+def _fsm_picks_after_a_miss(grasps, retry) -> list:
+    """The grasps a clearing FSM executes when every pick misses: its input ports fixed (the
+    fingers always come back closed; a selection of ``grasps`` over a synthetic depth image of a
+    table with a 4 cm block under each grasp), the FSM alone simulated through two picks."""
+    from pydrake.systems.analysis import Simulator
+
+    from perception.camera import depth_at
+    from planning.motion import ArmModel, MotionPlanner
+    from planning.observation import Observation
+    from station.loop.detector_system import Detection
+    from station.loop.pick_fsm import PickParams, PickStateMachine
+    from station.loop.selector import Selection
+    from station.sim.bin import BinSpec
+    from station.sim.config import StationConfig
+
+    cfg = StationConfig()
+    home = np.asarray(cfg.robot.iiwa_home_q, float)
+    K = cfg.intrinsics
+    table_depth = float(cfg.X_WC[2, 3])
+    depth = np.full((K.height, K.width), table_depth, np.float32)
+    for g in grasps:                                       # a block under each grasp centre
+        u, v = (int(round(c)) for c in g.center_px)
+        depth[v - 12:v + 13, u - 12:u + 13] = table_depth - 0.04
+    assert depth_at(depth, grasps[0].center_px) < table_depth
+    obs = Observation(rgb=np.zeros((K.height, K.width, 3), np.uint8), depth_m=depth, intrinsics=K,
+                      X_WC=cfg.X_WC)
+    sel = Selection(Detection(index=10**6, grasps=tuple(grasps), observation=obs), tuple(grasps))
+    fsm = PickStateMachine(MotionPlanner(ArmModel(nominal_q=home)), home, 0.1,
+                           PickParams(place=True, max_picks=2, retry=retry), BinSpec())
+    sim = Simulator(fsm)
+    ctx = sim.get_mutable_context()
+    fsm.GetInputPort("candidates").FixValue(ctx, sel)
+    fsm.GetInputPort("iiwa.state").FixValue(ctx, np.r_[home, np.zeros(7)])
+    fsm.GetInputPort("wsg.state").FixValue(ctx, [0.0, 0.0])       # closed: nothing held
+    fsm.start(ctx)
+    while fsm.status(ctx).mode != "done" and ctx.get_time() < 60.0:
+        sim.AdvanceTo(ctx.get_time() + 0.5)
+    st = fsm.status(ctx)
+    assert [p.held for p in st.picks if p.plan is not None] == [False, False], st.picks
+    return [grasps.index(p.grasp) for p in st.picks if p.plan is not None]
+
+
+def test_failed_grasp_memory_does_not_repeat_a_miss():
+    """Two grasps of one spot 35 px apart with openings of 100 px (as the detector gives on a 20 cm
+    scanned box), then another. The old fixed 12 px radius repeats the miss at the second pick;
+    the opening-scaled memory goes elsewhere."""
+    from perception.camera import invert_pose, transform_points
+    from station.loop.grasp_memory import RetryRule
+    from station.sim.config import StationConfig
+
+    cfg = StationConfig()
+    u, v = cfg.intrinsics.project(transform_points(invert_pose(cfg.X_WC), np.array([[0.55, 0.0, 0.04]])))[0]
+    same_spot = [Grasp((u + 60.0, v), 0.0, 100.0, 20.0, score=0.9),
+                 Grasp((u + 60.0, v + 35.0), 0.0, 100.0, 20.0, score=0.8)]
+    elsewhere = Grasp((u - 90.0, v - 60.0), 0.0, 60.0, 20.0, score=0.5)
+    grasps = same_spot + [elsewhere]
+    assert _fsm_picks_after_a_miss(grasps, RetryRule(opening_fraction=0.0, angle_deg=20.0)) == [0, 1]
+    assert _fsm_picks_after_a_miss(grasps, RetryRule()) == [0, 2]
+
+
+def test_the_bin_grows_to_hold_large_objects_and_not_for_household_tables():
+    import itertools
+    from types import SimpleNamespace
+
+    import trimesh
+
+    from station.objects import household_objects
+    from station.sim.bin import BinSpec
+
+    for five in itertools.combinations(household_objects(), 5):
+        assert BinSpec.for_objects(five) == BinSpec()
+    big = [SimpleNamespace(visual_mesh=trimesh.creation.box(extents=e))
+           for e in ((0.16, 0.12, 0.19), (0.10, 0.10, 0.14), (0.33, 0.13, 0.03))]
+    b = BinSpec.for_objects(big)
+    need = sum(float(np.prod(o.visual_mesh.extents)) for o in big)
+    assert b.inner_size_m[0] * b.inner_size_m[1] * b.wall_height_m == pytest.approx(need)
+    assert b.inner_size_m[1] == BinSpec().inner_size_m[1]      # its edge near the camera's view stays
+    assert b.wall_height_m > BinSpec().wall_height_m

@@ -357,3 +357,32 @@ def test_a_scene_context_is_freed_when_dropped(robot_station):
     del scene
     gc.collect()
     assert ref() is None
+
+
+def test_a_placement_whose_object_rolls_away_is_drawn_again(monkeypatch):
+    """The first draw puts the box 35 cm outside the workspace (as a ball that rolled there): the
+    scene is placed again from the seed's next draw, which settles inside; with given poses it is
+    not (the caller chose them)."""
+    from station.sim import placement
+
+    cfg = StationConfig().with_robot(include=False).with_scene(settle_max_time_s=0.5)
+    st = build_station(cfg, objects=[BoxSpec("box", 3, (0.05, 0.05, 0.05), 0.1)])
+    real = placement.sample_placement
+    draws = []
+
+    def first_outside(station, seed, attempt=0, **kw):
+        draws.append(attempt)
+        poses = real(station, seed, attempt=attempt, **kw)
+        if attempt == 0:
+            poses[3] = RigidTransform([0.9, 0.3, 0.03]).GetAsMatrix4()
+        return poses
+
+    monkeypatch.setattr(placement, "sample_placement", first_outside)
+    scene = new_scene(st, seed=2)
+    assert draws == [0, 1] and scene.report.placements == 2 and not scene.report.off_table
+    p = capture(st, scene.context).object_poses[3][:3, 3]
+    assert np.abs(p[:2] - np.asarray(cfg.scene.workspace_center)).max() <= cfg.scene.workspace_size_m / 2
+    outside = {3: RigidTransform([0.9, 0.3, 0.03]).GetAsMatrix4()}
+    ctx = st.diagram.CreateDefaultContext()
+    given = placement.start_scene(st, st.diagram, ctx, seed=2, poses=outside)
+    assert given.report.placements == 1 and given.report.off_table == [3]

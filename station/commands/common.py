@@ -400,7 +400,11 @@ OBJECT_KINDS = ("household", "random", "categories")
 
 def objects_arg(values: list[str], option: str = "--objects"):
     """``--objects`` (or the config's ``scene.objects``) as the library takes it: 'household' /
-    'random' / 'categories', or a list of existing mesh files of a supported format."""
+    'random' / 'categories', or a list of existing mesh files of a supported format, each as
+    ``PATH`` or ``NAME=PATH``."""
+    from station.objects.spec import safe_name
+    from station.objects.user_object import split_entry
+
     values = list(values)
     if not values:
         raise UsageError(f"{option}: no objects given, expected {', '.join(OBJECT_KINDS)} or mesh files")
@@ -411,13 +415,17 @@ def objects_arg(values: list[str], option: str = "--objects"):
     for v in values:
         if v in OBJECT_KINDS:
             raise UsageError(f"{option}: {v!r} cannot be mixed with mesh paths")
-        p = existing_file(v, "mesh file")
+        name, path = split_entry(v)
+        if name is not None and not safe_name(name):
+            raise UsageError(f"{option} {v}: empty object name before '=', expected NAME=PATH")
+        p = existing_file(str(path), "mesh file")
         if p.suffix.lower() not in MESH_SUFFIXES:
             raise UsageError(f"{p}: unsupported mesh format {p.suffix or '(no suffix)'!r}, expected "
                              f"one of {', '.join(MESH_SUFFIXES)}")
         if p.stat().st_size == 0:
             raise UsageError(f"{p}: empty file, expected a mesh")
-    twice = sorted({v for v in values if values.count(v) > 1})
+    files = [str(split_entry(v)[1].resolve()) for v in values]
+    twice = sorted({split_entry(v)[1] for v, f in zip(values, files) if files.count(f) > 1})
     if twice:
         raise UsageError(f"{option}: mesh file {twice[0]} given twice; give each file once (a table of "
                          "more objects than files repeats them in turn)")

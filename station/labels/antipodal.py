@@ -140,7 +140,7 @@ class AntipodalScene:
         info.update(xl=xl, xr=xr, width=width)
         if width < p.min_width_m:
             return LabelReason.TOO_THIN, info
-        if width + 2 * p.approach_margin_m > g.max_opening_m + 1e-9:
+        if p.pre_opening_m(width, g.max_opening_m) is None:
             return LabelReason.TOO_WIDE, info
         Nm = nrm[near][mine] @ R
         zm = z[mine]

@@ -36,6 +36,8 @@ class LabelReason(StrEnum):
 class LabellerParams:
     mu: float = 0.5                      # friction coefficient for the antipodal cone
     approach_margin_m: float = 0.008     # pre-grasp clearance per side beyond the contact
+    # ... down to this where the stroke leaves no more (a 102 mm can in the 110 mm WSG 50)
+    min_approach_margin_m: float = 0.004
     draw_margin_m: float = 0.005         # extra per side on the drawn rectangle's opening
     tip_clearance_m: float = 0.003       # finger tips stay this far above the table (= backprojection)
     pad_below_top_m: float = 0.005       # pad centre at least this far below the object's top
@@ -55,6 +57,14 @@ class LabellerParams:
     min_rect_px: float = 3.0
     judge_at_planner_pose: bool = True   # a negative must also fail at the pose the planner makes of it
     negative_graze_m: float = 0.003      # a negative must fail for fingers and palm this much narrower per side
+
+    def pre_opening_m(self, width_m: float, max_opening_m: float) -> float | None:
+        """The fingers' opening before closing on a contact width: ``approach_margin_m`` per side,
+        as little as ``min_approach_margin_m`` where the stroke ends first; None if even that
+        does not fit."""
+        if width_m + 2 * self.min_approach_margin_m > max_opening_m + 1e-9:
+            return None
+        return min(width_m + 2 * self.approach_margin_m, max_opening_m)
 
     @classmethod
     def for_positives(cls) -> "LabellerParams":

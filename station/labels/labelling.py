@@ -112,7 +112,7 @@ def check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, par
     ol.proposals = len(props)
     good, failed = [], []
     for X, pre, w_ray in props:
-        if w_ray + 2 * params.approach_margin_m > gripper.max_opening_m:
+        if params.pre_opening_m(w_ray, gripper.max_opening_m) is None:
             # wider than the stroke: drawn as the rectangle across the object, a negative
             too_wide = LabelReason.TOO_WIDE
             ol.rejections[too_wide] = ol.rejections.get(too_wide, 0) + 1
@@ -130,7 +130,7 @@ def check_proposals(scene: AntipodalScene, k: int, gripper: GripperGeometry, par
         if reason == LabelReason.OK:
             # recentre on the contacts and re-check with the final pre-grasp opening
             Xc = shift_G(X, [(info["xl"] + info["xr"]) / 2, 0, 0])
-            pre2 = info["width"] + 2 * params.approach_margin_m
+            pre2 = params.pre_opening_m(info["width"], gripper.max_opening_m)
             reason, info2 = scene.evaluate(k, Xc, pre2)
             if reason == LabelReason.OK:
                 good.append((info2["quality"], Xc, info2["width"], pre2))
@@ -149,8 +149,8 @@ def _widened(scene: AntipodalScene, k: int, X: np.ndarray,
     wide = scene.band_extent(k, X)
     if wide is None:
         return None
-    pre = wide[1] - wide[0] + 2 * params.approach_margin_m
-    if pre > scene.gripper.max_opening_m:
+    pre = params.pre_opening_m(wide[1] - wide[0], scene.gripper.max_opening_m)
+    if pre is None:
         return None
     return shift_G(X, [(wide[0] + wide[1]) / 2, 0, 0]), pre
 

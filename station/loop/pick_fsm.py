@@ -9,8 +9,9 @@ A periodic (``period_s``) unrestricted update runs the modes (``PickMode``)::
 index, then plans the first reachable candidate (planning.pick_planning.plan_pick, from the current
 arm command) and plays the ``PickPlan`` out as the ``iiwa.position`` / ``wsg.position`` commands.
 With ``place=True`` (clearing a table) it checks the gripper (fingers not closed = something held),
-carries it over the bin at the lift's height and lowers it there (joint space, IK), opens, returns
-home and captures again; it ends
+carries it over the bin at the lift's height and lowers it there (joint space, IK), checks the
+gripper again, opens, returns home and captures again. A miss or a drop is remembered for the
+table (station/loop/grasp_memory.py), so the next capture tries something else first. It ends
 (``DoneReason``) when the source finds nothing, nothing is reachable, or a capture still shows
 grasps after ``max_picks`` picks. With ``place=False`` (a pick trial) it ends after the hold.
 Every pick is logged (``PickRecord``: timings, grasp, plan). All of it is the system's abstract
@@ -31,10 +32,10 @@ from pydrake.math import RotationMatrix
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
-from perception.grasp import angle_difference_deg
 from planning.backprojection import BackprojectionParams, top_down_rotation
 from planning.motion import MotionPlanner
 from planning.pick_planning import plan_pick
+from station.loop.grasp_memory import FailedGrasp, Failure, RetryRule, order_after_failures
 from station.loop.selector import EMPTY_SELECTION, Selection
 from station.sim.bin import BinSpec
 from station.sim.values import Immutable
@@ -78,9 +79,8 @@ class PickParams:
     transfer_speed_fraction: float = 0.25  # ... while carrying an object to the bin (gentler)
     min_move_s: float = 0.8
     max_attempts: int = 25               # candidates tried by the planner per capture
-    # after a pick that held nothing, candidates this close to it (centre px, angle deg) go last
-    retry_distance_px: float = 12.0
-    retry_angle_deg: float = 20.0
+    # after a miss or a drop, candidates repeating it go last (station/loop/grasp_memory.py)
+    retry: RetryRule = RetryRule()
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,6 +94,7 @@ class PickRecord(Immutable):
     plan: object = None                  # planning.motion.PickPlan
     t_start: float | None = None         # sim time the plan starts
     held: bool | None = None             # gripper check after the lift (clear mode)
+    held_over_bin: bool | None = None    # gripper check at the end of the carry
     outcome: str = ""                    # a PlanOutcome (judges add their own)
     message: str = ""
     attempts: tuple = ()
@@ -113,7 +114,8 @@ class PickRecord(Immutable):
                 "n_grasps": self.n_grasps, "candidate_index": self.candidate_index,
                 "grasp": self.grasp.to_dict() if self.grasp is not None else None,
                 "plan": self.plan.to_dict() if self.plan is not None else None,
-                "t_start": self.t_start, "held": self.held, "outcome": self.outcome,
+                "t_start": self.t_start, "held": self.held, "held_over_bin": self.held_over_bin,
+                "outcome": self.outcome,
                 "message": self.message, "attempts": [asdict(a) for a in self.attempts],
                 "timing_ms": {"capture": self.capture_ms, "detect": self.detect_ms,
                               "select": self.select_ms, "plan": self.plan_ms,
@@ -136,7 +138,7 @@ class PickStatus(Immutable):
     t_end: float = 0.0                   # the current motion's end time
     picks: tuple = ()                    # PickRecord
     done_reason: str = ""                # a DoneReason once done
-    failed: tuple = ()                   # image grasps that were tried and held nothing
+    failed: tuple = ()                   # FailedGrasp: the table's misses and drops
 
     @property
     def current(self) -> PickRecord | None:
@@ -243,8 +245,8 @@ class PickStateMachine(LeafSystem):
             held = opening > p.held_min_opening_m
             picks = st.picks[:-1] + (replace(st.picks[-1], held=held),)
             st = replace(st, picks=picks)
-            if not held and st.picks[-1].grasp is not None:
-                st = replace(st, failed=st.failed + (st.picks[-1].grasp,))
+            if not held:
+                st = self._remember(st, Failure.MISSED)
             if held and self.bin is not None:
                 q_over, q_bin = self._transfer_q(st.q_end, st.picks[-1].plan)
                 return self._move(st, t, PickMode.TRANSFER, q_bin, st.w_end, p.transfer_speed_fraction,
@@ -252,6 +254,10 @@ class PickStateMachine(LeafSystem):
             # nothing held: open and go home, then look again
             return self._move(st, t, PickMode.RETURN, self.home_q, self.home_opening)
         if mode == PickMode.TRANSFER:
+            held_over_bin = float(self._wsg_state.Eval(context)[0]) > p.held_min_opening_m
+            st = replace(st, picks=st.picks[:-1] + (replace(st.picks[-1], held_over_bin=held_over_bin),))
+            if not held_over_bin:
+                st = self._remember(st, Failure.DROPPED)
             return self._hold(st, t, PickMode.RELEASE, p.release_s, self.home_opening)
         if mode == PickMode.RELEASE:
             return self._move(st, t, PickMode.RETURN, self.home_q, self.home_opening)
@@ -273,7 +279,7 @@ class PickStateMachine(LeafSystem):
             # the budget is spent; the capture above still told whether anything was left
             return replace(st, mode=PickMode.DONE, t_mode=t, done_reason=DoneReason.MAX_PICKS)
         obs = det.observation
-        planned = plan_pick(self._demote_failed(sel.ordered, st.failed), obs.depth_m,
+        planned = plan_pick(order_after_failures(sel.ordered, st.failed, self.params.retry), obs.depth_m,
                             obs.intrinsics, obs.X_WC, self.planner, st.q_end,
                             table_z=self.params.table_z, backprojection=self.bp_params,
                             max_attempts=self.params.max_attempts)
@@ -292,19 +298,11 @@ class PickStateMachine(LeafSystem):
                        q_end=tuple(plan.q[-1]), w_end=float(plan.grip_width_m),
                        t_end=t + plan.duration_s)
 
-    def _demote_failed(self, ordered, failed) -> list:
-        """A real cell's retry rule: do not repeat a grasp that just came up empty."""
-        if not failed:
-            return list(ordered)
-        p = self.params
-
-        def near(g):
-            return any(np.hypot(g.center_px[0] - f.center_px[0], g.center_px[1] - f.center_px[1])
-                       < p.retry_distance_px and angle_difference_deg(g.angle_deg, f.angle_deg)
-                       < p.retry_angle_deg for f in failed)
-
-        flags = [near(g) for g in ordered]
-        return [g for g, f in zip(ordered, flags) if not f] + [g for g, f in zip(ordered, flags) if f]
+    def _remember(self, st: PickStatus, failure: Failure) -> PickStatus:
+        grasp = st.picks[-1].grasp
+        if grasp is None:
+            return st
+        return replace(st, failed=st.failed + (FailedGrasp(grasp, failure),))
 
     # ---- motions ---------------------------------------------------------------------------------
     def _transfer_q(self, q_lift, plan) -> tuple[np.ndarray, np.ndarray]:

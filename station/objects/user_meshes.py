@@ -25,8 +25,8 @@ from station.objects.spec import (
     ObjectSpec,
     cache_root,
     mesh_bytes,
-    safe_name,
 )
+from station.objects.user_object import user_object
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +93,13 @@ _Y_UP_FORMATS = (".glb", ".gltf")          # glTF 2.0: +Y is up (trimesh keeps t
 MILLIMETRE_EXTENT_M = 2.0                  # a file longer than this is taken as millimetres
 MAX_DECOMPOSED_PARTS = 8                   # more disconnected parts: one convex hull per part
 DEBRIS_VOLUME_FRACTION = 1e-3              # parts smaller than this (hull volume): visual only
+# A solid this close to its hull's volume collides as the hull: V-HACD cut the 102 mm can scan
+# (92 % of its hull) into 24 pieces and a tennis-ball hull into 24, for nothing but contact cost.
+CONVEX_VOLUME_FRACTION = 0.9
+# Collision pieces are cut to at most the larger of these (station.objects.meshes.split_convex_pieces:
+# several contact points on a flat support); a fixed 4 cm cut a 14 cm can into 64 pieces.
+SPLIT_EXTENT_M = 0.04
+SPLIT_FRACTION = 0.5                       # of the object's largest extent
 DEFAULT_RGBA = (0.7, 0.6, 0.5, 1.0)
 
 # glTF's +Y up -> our +Z up: +90 deg about x (y -> z, z -> -y)
@@ -254,12 +261,25 @@ def mass_properties(mesh: trimesh.Trimesh) -> tuple[float, np.ndarray, np.ndarra
     return volume, com, inertia
 
 
+def _nearly_convex(m: trimesh.Trimesh) -> bool:
+    """Is `m` within CONVEX_VOLUME_FRACTION of its hull's volume (a can, a ball, a box, or a part
+    that already is a convex hull, as in the collision files of scanned-object sets)?"""
+    try:
+        hull = m.convex_hull
+        return m.is_watertight and hull.volume > 0 and m.volume >= CONVEX_VOLUME_FRACTION * hull.volume
+    except Exception:                                             # noqa: BLE001 - flat: not a solid
+        return False
+
+
 def _collision_pieces(m: trimesh.Trimesh, cache_dir, label: str):
-    """Convex pieces of `m`: V-HACD of the whole mesh for one part, of each part for a few
-    disconnected parts, each part's convex hull for many. Returns (pieces, method, seconds, n)."""
+    """Convex pieces of `m`: its hull when it is nearly convex; V-HACD of the whole mesh for one
+    part, of each part for a few disconnected parts (a nearly convex part: its hull), each part's
+    convex hull for many. Returns (pieces, method, seconds, n)."""
     parts = m.split(only_watertight=False)
     solids = [p for p in parts if len(p.faces) >= 4]
     if len(solids) <= 1:
+        if _nearly_convex(m):
+            return [m.convex_hull], "convex hull (nearly convex)", 0.0, 1
         pieces, method, dt = convex_decomposition_cached(m, cache_dir=cache_dir, label=label)
         return pieces, method, dt, 1
     hull_vol = np.array([abs(float(p.convex_hull.volume)) if len(p.vertices) >= 4 else 0.0
@@ -270,6 +290,10 @@ def _collision_pieces(m: trimesh.Trimesh, cache_dir, label: str):
     pieces, methods, dt = [], set(), 0.0
     per = max(4, 24 // len(keep))
     for k, p in enumerate(keep):
+        if _nearly_convex(p):
+            pieces.append(p.convex_hull)
+            methods.add("convex hull")
+            continue
         ps, meth, t = convex_decomposition_cached(p, cache_dir=cache_dir, label=f"{label} part {k}",
                                                   maxConvexHulls=per)
         pieces += ps
@@ -278,9 +302,12 @@ def _collision_pieces(m: trimesh.Trimesh, cache_dir, label: str):
     return pieces, " + ".join(sorted(methods)) + " per part", dt, len(keep)
 
 
-def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 600.0,
+def load_user_meshes(entries, scale: float | None = None, density_kg_m3: float = 600.0,
                      cache_dir: Path | None = None, *, units: str = "auto") -> list[ObjectSpec]:
     """Load OBJ/STL/PLY/GLB/glTF/OFF meshes as objects (ids 100, 101, ... in the given order).
+
+    ``entries``: paths, ``NAME=PATH`` strings or ``UserObject`` (station/objects/user_object.py:
+    the name from the folder when the file stem is generic, the mass from a model file beside it).
 
     * Axes: glTF (.glb / .gltf) is +Y up: it is turned +90 deg about x so +Y becomes +Z.
     * Units: the mesh is scaled by `scale`. With no explicit scale (None or 1.0, the config
@@ -292,23 +319,25 @@ def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 6
       each part's convex decomposition (never one hull over the gaps), its mass the sum of each
       part's (watertight part: its volume; open part: its hull's). Split the file for separate
       objects.
-    * Mass = density x volume over those solids; O is moved to the centre of mass.
+    * Mass: the model file's when one beside the mesh declares it, else density x volume over
+      those solids; O is moved to the centre of mass.
     * Appearance: a texture (uv + image) is kept for the visual OBJ (OBJ + MTL + PNG, see
       station.objects.sdf); vertex / face colours or a material colour become the object's
       mean rgba (Drake's OBJ path has no per-vertex colour).
     Each assumption is a log line (INFO: a library never prints) and a note; the ones a user
     must hear (a unit conversion, glTF's axes turned, a mass from a hull, a suspicious size) are
     also the spec's ``notices``, one line each, which the command line says once per run."""
-    if isinstance(paths, (str, os.PathLike)):
-        paths = [paths]
+    if isinstance(entries, (str, os.PathLike)):
+        entries = [entries]
     if scale is not None and (not np.isfinite(scale) or scale <= 0):
         raise ValueError(f"scale must be positive, got {scale}")
     if units not in ("auto", "as-given"):
         raise ValueError(f"units must be 'auto' or 'as-given', got {units!r}")
     explicit = scale is not None and scale != 1.0
     specs = []
-    for i, p in enumerate(paths):
-        path = Path(p).expanduser()
+    for i, entry in enumerate(entries):
+        obj = user_object(entry)
+        path = obj.path
         m, loaded = _load_mesh_file(path)
         T = np.eye(4)
         notes = [f"file={path}"]
@@ -366,7 +395,7 @@ def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 6
         if method.startswith("convex hull") and n_solid <= MAX_DECOMPOSED_PARTS:
             notices.append(f"{path}: convex decomposition gave nothing; collision from its convex hull")
         n_raw = len(pieces)
-        pieces = split_convex_pieces(pieces)
+        pieces = split_convex_pieces(pieces, max(SPLIT_EXTENT_M, SPLIT_FRACTION * float(ext.max())))
         notes.append(f"collision: {method}, {n_raw} pieces ({len(pieces)} after splitting), "
                      f"{dt:.2f} s")
         rgba = DEFAULT_RGBA
@@ -380,9 +409,17 @@ def load_user_meshes(paths, scale: float | None = None, density_kg_m3: float = 6
             log.info("%s: %s kept for rendering%s", path, look.kind,
                      " (OBJ + MTL + PNG)" if look.kind == "texture" else
                      f" as its mean colour {tuple(round(c, 3) for c in rgba[:3])}")
-        stem = safe_name(path.stem) or "mesh"
-        specs.append(ObjectSpec(name=f"user/{stem}", object_id=USER_ID_BASE + i, visual_mesh=m,
-                                collision_pieces=pieces, mass_kg=density_kg_m3 * volume,
+        if obj.mass_kg is not None:
+            mass_kg = obj.mass_kg
+            said = f"{path}: mass {mass_kg:.3g} kg from {obj.mass_from}"
+        else:
+            mass_kg = density_kg_m3 * volume
+            said = (f"{path}: mass {mass_kg:.3g} kg estimated from its volume at {density_kg_m3:g} "
+                    "kg/m^3 (a URDF or SDF with an <inertial> beside the mesh gives the real one)")
+        notes.append(said.split(": ", 1)[1])
+        notices.append(said)
+        specs.append(ObjectSpec(name=f"user/{obj.name}", object_id=USER_ID_BASE + i, visual_mesh=m,
+                                collision_pieces=pieces, mass_kg=mass_kg,
                                 rgba=rgba, source="user", notes=tuple(notes),
                                 notices=tuple(notices)))
     return specs

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -26,6 +27,21 @@ class BinSpec:
         """Grasp frame height to release at, for an object hanging ``hang_m`` below the frame (its
         grasp height above the table: it rested on the table when it was grasped)."""
         return self.wall_height_m + self.release_gap_m + max(float(hang_m), 0.0)
+
+    @classmethod
+    def for_objects(cls, objects) -> "BinSpec":
+        """The default bin, or one scaled up (longer along x, deeper) to hold ``objects``: their
+        bounding boxes' total volume must fit below the rim. Five household objects fit the
+        default (at most 2.6 of its 2.8 litres); seven scanned YCB objects (a drill, a can, a
+        hammer: 7.9 litres) piled above its rim, and the last ones fell off the pile."""
+        base = cls()
+        need = sum(float(np.prod(o.visual_mesh.extents)) for o in objects if hasattr(o, "visual_mesh"))
+        have = base.inner_size_m[0] * base.inner_size_m[1] * base.wall_height_m
+        if need <= have:
+            return base
+        k = math.sqrt(need / have)
+        return replace(base, inner_size_m=(base.inner_size_m[0] * k, base.inner_size_m[1]),
+                       wall_height_m=base.wall_height_m * k)
 
     def contains(self, p_W, margin_m: float = 0.02, pile_m: float = 0.15) -> bool:
         """Is a world point inside the bin: its footprint + margin, below the rim + ``pile_m``?

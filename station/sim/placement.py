@@ -10,7 +10,9 @@ Typical use::
 Placement is fully determined by the seed: each object keeps its modelled resting orientation
 (z up) with a random yaw, and is put at a random spot in the workspace square whose footprint
 circle does not overlap earlier objects; it starts ``drop_height_m`` above the table and the
-scene is simulated until every object is at rest (or ``settle_max_time_s`` passes).
+scene is simulated until every object is at rest (or ``settle_max_time_s`` passes). When an
+object rolls away while settling (off the table, or ``ROLLED_AWAY_M`` out of the workspace), all
+are placed again from another draw of the same seed, up to ``MAX_PLACEMENTS``.
 """
 
 from __future__ import annotations
@@ -25,6 +27,11 @@ from pydrake.systems.analysis import Simulator
 from perception.camera import CameraIntrinsics, depth_to_mm
 from station.sim.builder import Station, fix_default_inputs
 
+# An object that settles this far outside the workspace square (or below the table) rolled away:
+# a scanned tennis ball dropped on the others rolled 1 m, off the table (no rolling resistance).
+ROLLED_AWAY_M = 0.10
+MAX_PLACEMENTS = 5                         # placements drawn for one seed before giving up
+
 
 @dataclass
 class SettleReport:
@@ -32,7 +39,8 @@ class SettleReport:
     sim_time_s: float
     wall_s: float
     max_speed: float                      # m/s (pose change over the last chunk) of the fastest object
-    off_table: list[int] = field(default_factory=list)  # object ids that fell off
+    off_table: list[int] = field(default_factory=list)  # object ids that fell off or rolled away
+    placements: int = 1                   # placements drawn (start_scene: again after one rolled away)
 
 
 @dataclass
@@ -97,15 +105,16 @@ def _separation(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def sample_placement(station: Station, seed: int, gap_m: float = 0.01,
-                     max_tries: int = 400) -> dict[int, np.ndarray]:
+                     max_tries: int = 400, attempt: int = 0) -> dict[int, np.ndarray]:
     """Seeded, non-overlapping initial poses {object_id: X_WO 4x4} (pure: touches no context).
 
     Each object keeps its modelled resting orientation with a random yaw; its footprint (convex
     hull of its points projected on the table) must lie inside the workspace square and be at
     least ``gap_m`` from every earlier footprint. If no such spot is found in ``max_tries``, the
-    freest spot is used and the object is dropped from above the others (it settles on them)."""
+    freest spot is used and the object is dropped from above the others (it settles on them).
+    ``attempt`` > 0 draws another placement for the same seed (start_scene's retries)."""
     cfg = station.config
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(int(seed) if attempt == 0 else [int(seed), int(attempt)])
     cx, cy = cfg.scene.workspace_center
     half = cfg.scene.workspace_size_m / 2
     placed: list[tuple[np.ndarray, float]] = []  # (footprint polygon in W, top z)
@@ -202,8 +211,13 @@ def settle(station: Station, simulator: Simulator, max_time_s: float | None = No
         if calm >= 3 and context.get_time() - t0 >= 0.3:
             break
     pc = station.plant_context(context)
-    off = [o.object_id for o in station.objects
-           if station.plant.EvalBodyPoseInWorld(pc, o.body).translation()[2] < -0.02]
+    cx, cy = cfg.scene.workspace_center
+    reach = cfg.scene.workspace_size_m / 2 + ROLLED_AWAY_M
+    off = []
+    for o in station.objects:
+        p = station.plant.EvalBodyPoseInWorld(pc, o.body).translation()
+        if p[2] < -0.02 or max(abs(p[0] - cx), abs(p[1] - cy)) > reach:
+            off.append(o.object_id)
     return SettleReport(settled=calm >= 3, sim_time_s=context.get_time() - t0,
                         wall_s=time.perf_counter() - w0, max_speed=speed, off_table=off)
 
@@ -214,13 +228,23 @@ def start_scene(station: Station, diagram, context, seed: int | None, realtime_r
     contains it): objects placed by ``seed`` (or at ``poses``), a Simulator (paced at
     ``realtime_rate`` if given), initialized and settled. Every way a scene starts goes through
     here, so the same seed gives the same scene in every diagram."""
-    poses = sample_placement(station, seed) if poses is None else poses
-    set_object_poses(station, context, poses)
-    simulator = Simulator(diagram, context)
-    if realtime_rate:
-        simulator.set_target_realtime_rate(realtime_rate)
-    simulator.Initialize()
-    report = settle(station, simulator) if settle_scene else None
+    drawn = poses is None
+    start = context.Clone() if drawn and settle_scene else None
+    attempt = 0
+    while True:
+        poses = sample_placement(station, seed, attempt=attempt) if drawn else poses
+        set_object_poses(station, context, poses)
+        simulator = Simulator(diagram, context)
+        if realtime_rate:
+            simulator.set_target_realtime_rate(realtime_rate)
+        simulator.Initialize()
+        report = settle(station, simulator) if settle_scene else None
+        attempt += 1
+        if start is None or not report.off_table or attempt == MAX_PLACEMENTS:
+            break
+        context.SetTimeStateAndParametersFrom(start)     # a ball rolled off: place them again
+    if report is not None:
+        report.placements = attempt
     return SceneState(simulator=simulator, context=context, seed=None if seed is None else int(seed),
                       initial_poses=poses, report=report)
 

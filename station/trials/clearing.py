@@ -81,6 +81,7 @@ class ClearResult:
     stop_reason: str = ""
     message: str = ""
     timing: dict = field(default_factory=dict)
+    bin: dict = field(default_factory=dict)        # the bin it cleared into (BinSpec.for_objects)
 
     @property
     def n_picks(self) -> int:
@@ -121,7 +122,7 @@ class ClearResult:
                 "by_objects_on_table": by_objects_on_table(self.picks),
                 "picks_per_object": self.picks_per_object, "failures": self.failures,
                 "stop_reason": self.stop_reason, "message": self.message, "picks": self.picks,
-                "timing": self.timing}
+                "timing": self.timing, "bin": self.bin}
 
 
 def make_clear_environment(count: int = 5, source="detector", objects="household", seed: int = 0,
@@ -133,7 +134,7 @@ def make_clear_environment(count: int = 5, source="detector", objects="household
     specs = resolve_objects(objects, int(count), int(seed), scale=cfg.scene.object_scale)
     params = PickParams(place=True, max_picks=int(max_picks or 2 * count))
     return ClosedLoopPickEnvironment(cfg, specs, source, policy=policy, params=params,
-                                     bin_spec=bin_spec or BinSpec(), meshcat=meshcat,
+                                     bin_spec=bin_spec or BinSpec.for_objects(specs), meshcat=meshcat,
                                      realtime_rate=realtime_rate, source_options=source_options)
 
 
@@ -143,7 +144,8 @@ def clear_table(env, seed: int = 0, max_sim_s: float | None = None, wall_limit_s
     w0 = time.perf_counter()
     objs = env.station.objects
     simulator, context, _ = env.reset(seed)
-    res = ClearResult(env.source_name(context), env.policy(context), int(seed), [o.name for o in objs])
+    res = ClearResult(env.source_name(context), env.policy(context), int(seed), [o.name for o in objs],
+                      bin={"inner_size_m": list(env.bin.inner_size_m), "wall_height_m": env.bin.wall_height_m})
     t_start = context.get_time()
     max_sim_s = max_sim_s or 15.0 * env.params.max_picks + 5.0
 
