@@ -30,6 +30,7 @@ from station.commands.common import (
     add_json,
     existing_dir,
     existing_file,
+    no_duplicates,
     non_negative_int,
     output_file,
     positive_int,
@@ -57,7 +58,7 @@ def peer_list(text: str) -> list[str]:
     names = [t.strip() for t in text.split(",") if t.strip()]
     if not names:
         raise argparse.ArgumentTypeError(f"expected checkpoints or ggcnn / grconvnet, comma separated, got {text!r}")
-    return _once(names, text)
+    return names
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -86,14 +87,6 @@ def backend_list(text: str) -> list[str]:
     bad = [n for n in names if n not in ("torch", "onnx")]
     if not names or bad:
         raise argparse.ArgumentTypeError(f"expected torch and/or onnx, comma separated, got {text!r}")
-    return _once(names, text)
-
-
-def _once(names: list[str], text: str) -> list[str]:
-    """A comma list with no name given twice (timing one twice says nothing new)."""
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise argparse.ArgumentTypeError(f"{', '.join(twice)} given twice in {text!r}; give each once")
     return names
 
 
@@ -110,6 +103,8 @@ def main(argv: list[str]) -> int:
         from perception.onnx_backend import head_path
         from perception.reporting import print_table, write_json
 
+        no_duplicates("--backends", args.backends, "backend")
+        no_duplicates("--peers", args.peers, "peer")
         js = output_file(args.json)
         if args.data:
             existing_dir(args.data, "dataset directory")

@@ -64,10 +64,7 @@ def _run(args) -> int:
     if unknown:
         raise common.UsageError(f"--sources: unknown {unknown}; choose from {source_names()}")
     common.no_duplicates("--sources", sources, "source")
-    seeds = args.seeds or [args.seed]
-    if len(set(seeds)) < len(seeds):
-        raise common.UsageError(f"--seeds {' '.join(map(str, seeds))}: a seed set given twice "
-                                "would count its trials twice")
+    seeds = common.no_duplicates("--seeds", args.seeds or [args.seed], "seed")
     if args.json:
         common.output_file(args.json)
     if args.record:
