@@ -386,3 +386,15 @@ def test_the_bin_grows_to_hold_large_objects_and_not_for_household_tables():
     assert b.inner_size_m[0] * b.inner_size_m[1] * b.wall_height_m == pytest.approx(need)
     assert b.inner_size_m[1] == BinSpec().inner_size_m[1]      # its edge near the camera's view stays
     assert b.wall_height_m > BinSpec().wall_height_m
+
+
+def test_a_table_the_simulator_cannot_place_is_an_error_row_not_a_traceback(monkeypatch):
+    from station.trials import clearing
+
+    def fails(*_, **__):
+        raise RuntimeError("Cannot instantiate plane from normal n_F = [0 0 0]")
+
+    monkeypatch.setattr(clearing, "clear_table", fails)
+    job = clearing.ClearJob(1, "oracle", "household", 1, "center", None, None, 60.0)
+    d = clearing.clear_job(job)
+    assert d["stop_reason"] == "error" and "while placing" in d["message"] and d["n_objects"] == 1

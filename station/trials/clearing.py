@@ -247,7 +247,12 @@ def clear_job(job: ClearJob) -> dict:
     cfg = StationConfig() if job.config_yaml is None else StationConfig.from_yaml_text(job.config_yaml)
     env = make_clear_environment(job.count, job.source, job.objects_arg, job.seed, job.policy,
                                  job.max_picks, cfg, source_options=job.source_options)
-    return clear_table(env, job.seed, wall_limit_s=job.wall_limit_s).to_dict()
+    try:
+        return clear_table(env, job.seed, wall_limit_s=job.wall_limit_s).to_dict()
+    except RuntimeError as e:        # the simulator gave up while placing (a table of its own)
+        names = [o.name for o in env.station.objects]
+        return ClearResult(job.source, job.policy, job.seed, names, stop_reason="error",
+                           message=f"{type(e).__name__} while placing the objects: {e}").to_dict()
 
 
 def result_from_dict(d: dict) -> ClearResult:
@@ -260,7 +265,10 @@ def clear_tables(jobs: list[ClearJob], workers: int = 1, ray_address: str | None
     job order, the same whatever the number of workers or where they ran."""
     t0 = time.perf_counter()
     out: list[ClearResult | None] = [None] * len(jobs)
-    for n, (i, d) in enumerate(map_jobs(clear_job, jobs, workers, ray_address=ray_address), 1):
+    # Each table in a fresh worker process: one process clearing table after table of scanned
+    # objects grew by about 1.5 GB a table (13 GB after seven, then the kernel killed it).
+    for n, (i, d) in enumerate(map_jobs(clear_job, jobs, workers, ray_address=ray_address,
+                                        maxtasksperchild=1, isolate=len(jobs) > 1), 1):
         out[i] = r = result_from_dict(d)
         if progress:
             print(f"[clear {n}/{len(jobs)} {time.perf_counter() - t0:6.1f}s] seed {r.seed}: "
