@@ -3,10 +3,13 @@ the previous generator in the same run.
 
     grasp-station bench dataset [--scenes 8 --views 24 --workers 2 --seed 123]
                                 [--baseline-views 4 | --no-baseline] [--out DIR] [--json FILE]
+                                [--look cornell [--randomise NAME=VALUE ...]]
 
 Two runs on the same scenes (same seed, same scene indices): the baseline is generator v1
 (``station.data.generate.LEGACY``, ``--baseline-views`` views per scene, 4 = its default), then
-today's default engine with ``--views``. Each prints the time per stage (build = object specs +
+today's default engine with ``--views``. With ``--look cornell`` the baseline is today's default
+views and the second run that look's (both ``--views``; the look draws its own scenes from the
+same seeds, mostly single objects, so compare the per-image stages too). Each prints the time per stage (build = object specs +
 station diagram, settle, label = 3-D labelling, render, noise = RGB/depth augmentation, project
 = labels drawn for the view + sample JSON, write = 3 PNGs + JSON) per scene, per image and as a
 share of the workers' time, plus ``workers`` = what is left of workers x wall (process start-up,
@@ -31,11 +34,14 @@ from station.commands.common import (
     positive_int,
     run,
 )
+from station.commands.dataset_generate import chosen_look
 
 PROG = "grasp-station bench dataset"
 
 
 def parser() -> Parser:
+    from station.data.look import LookName
+
     p = Parser(prog=PROG, description="time dataset generation against the previous generator")
     p.add_argument("--scenes", type=positive_int, default=8, help="scenes per run (default 8)")
     p.add_argument("--views", type=positive_int, default=24, help="views per scene (default 24)")
@@ -43,6 +49,11 @@ def parser() -> Parser:
                    help="views per scene of the baseline run (generator v1; default 4)")
     p.add_argument("--no-baseline", action="store_true", help="time only today's generator")
     p.add_argument("--workers", type=positive_int, default=2, help="parallel processes (default 2)")
+    p.add_argument("--look", choices=[n.value for n in LookName], default=LookName.STATION.value,
+                   help="cornell: time that look's views against today's station views (the "
+                        "baseline then), both with --views (default station: today's against v1)")
+    p.add_argument("--randomise", action="append", default=[], metavar="NAME=VALUE",
+                   help="a setting of the look, as for grasp-station dataset (repeatable)")
     add_seed(p, 123)
     p.add_argument("--out", default=None, help="dataset folder (default: a temporary folder)")
     add_json(p, "out/bench_dataset.json")
@@ -101,24 +112,29 @@ def main(argv: list[str]) -> int:
         from station.data.generate import LEGACY, Engine, generate
         from station.data.spec import GenConfig
 
+        look = chosen_look(a.look, a.randomise)
         if a.out is not None:
             output_dir(a.out)
         output_file(a.json)
-        runs = ([] if a.no_baseline else [("baseline", LEGACY, a.baseline_views)]) + \
-            [("new", Engine(), a.views)]
+        if look is None:
+            base, base_name = (LEGACY, a.baseline_views, None), "generator v1"
+        else:
+            base, base_name = (Engine(), a.views, None), "today's station views"
+        runs = ([] if a.no_baseline else [("baseline", *base)]) + [("new", Engine(), a.views, look)]
         load = {"before": list(os.getloadavg())}
         out: dict = {}
         results: dict = {}
         with tempfile.TemporaryDirectory() as tmp:
-            for name, engine, views in runs:
+            for name, engine, views, run_look in runs:
                 root = Path(a.out or tmp) / name
                 cfg = GenConfig(out=str(root), scenes=a.scenes, seed=a.seed, views=views,
-                                command="bench")
+                                command="bench", look=run_look)
                 res = generate(cfg, workers=a.workers, progress=False, engine=engine)
                 results[name] = res["results"]
-                out[name] = {"engine": engine.to_dict(), **summarise(res, a.workers)}
+                out[name] = {"engine": engine.to_dict(), **summarise(res, a.workers),
+                             **({"look": run_look.to_dict()} if run_look else {})}
                 load[f"after_{name}"] = list(os.getloadavg())
-        names = [n for n, _, _ in runs]
+        names = [n for n, *_ in runs]
         rows = []
         for k in out[names[-1]]["stages"]:
             row = {"stage": k}
@@ -146,7 +162,7 @@ def main(argv: list[str]) -> int:
                     f"(load average before: {load['before'][0]:.2f})", rows)
         if ratio is not None:
             print(f"images/s: {out['new']['images_per_s']:.2f} vs {out['baseline']['images_per_s']:.2f} "
-                  f"(generator v1, same scenes): x{ratio:.2f}; CPU s per image: x{cpu_ratio:.2f} "
+                  f"({base_name}, same seeds): x{ratio:.2f}; CPU s per image: x{cpu_ratio:.2f} "
                   f"(load average after: {os.getloadavg()[0]:.2f})")
         per_obj = _per_object(results[names[-1]])
         obj_rows = [{"object": k, "instances": len(v), "grasps_mean": float(np.mean(v)),

@@ -2,6 +2,7 @@
 
     grasp-station dataset --scenes N --out DIR [--seed S] [--workers W] [--ray [ADDRESS]] [--views V]
                           [--objects categories|household|random|mixed] [--export cornell|ivalab]
+                          [--look station|cornell [--randomise NAME=VALUE ...]]
 
 The format is docs/dataset_format.md; how scenes, views and splits are made: ``station.data``.
 Re-running the same command into the same DIR finishes an interrupted dataset; a DIR made with
@@ -31,6 +32,7 @@ PROG = "grasp-station dataset"
 
 def parser(prog: str = PROG) -> Parser:
     from station.data.export import FORMATS
+    from station.data.look import LookName
     from station.data.spec import OBJECT_KINDS
 
     p = Parser(prog=prog, description="generate the synthetic multi-grasp dataset",
@@ -49,6 +51,13 @@ def parser(prog: str = PROG) -> Parser:
                         "household, random or mixed (household + random, the first generator's)")
     p.add_argument("--random-pool", type=positive_int, default=1000,
                    help="random shapes to draw from (default 1000)")
+    p.add_argument("--look", choices=[n.value for n in LookName], default=LookName.STATION.value,
+                   help="what the camera sees: station (default: small objects on the table from "
+                        "0.6-1.0 m) or cornell (close-ups of one object on a board, harder light, "
+                        "shadows, a consumer camera's image and a Kinect's depth; station/data/look.py)")
+    p.add_argument("--randomise", action="append", default=[], metavar="NAME=VALUE",
+                   help="change one setting of the look (repeatable; a range as LOW,HIGH), e.g. "
+                        "shadow_prob=0 or fill_fraction=0.3,0.6; the dataset's card records them")
     p.add_argument("--export", choices=FORMATS, action="append", default=[],
                    help="also write DIR/export_FORMAT in this layout (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -75,6 +84,23 @@ def _recorded(argv: list[str]) -> list[str]:
     return out
 
 
+def chosen_look(name: str, settings: list[str]):
+    """The Look of ``--look NAME`` with its ``--randomise`` settings (None: the station's views);
+    UsageError naming the option for a setting that does not fit."""
+    from station.data.look import look_preset, with_settings
+
+    look = look_preset(name)
+    if look is None:
+        if settings:
+            raise UsageError(f"--randomise {settings[0]}: the station look has no settings to "
+                             "change; expected --look cornell")
+        return None
+    try:
+        return with_settings(look, settings)
+    except ValueError as e:
+        raise UsageError(f"--randomise {e}") from None
+
+
 def main(argv: list[str]) -> int:
     argv = list(argv)
     a = parser().parse_args(argv)
@@ -84,11 +110,12 @@ def main(argv: list[str]) -> int:
         from station.data.generate import SettingsMismatchError, check_resume, generate
         from station.data.spec import GenConfig
 
+        look = chosen_look(a.look, a.randomise)
         out = output_dir(a.out)
         no_duplicates("--export", a.export, "format")
         ray = ray_address(a.ray)
         cfg = GenConfig(out=a.out, scenes=a.scenes, seed=a.seed, views=a.views,
-                        objects=a.objects, random_pool=a.random_pool,
+                        objects=a.objects, random_pool=a.random_pool, look=look,
                         command=f"{PROG} " + " ".join(shlex.quote(x) for x in _recorded(argv)))
         try:
             check_resume(cfg)

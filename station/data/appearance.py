@@ -16,6 +16,11 @@ What is randomised, and where:
   (sigma = a + b (z - 0.4)^2, the Kinect/RealSense axial model), stereo shadows next to depth
   steps, missing pixels at depth edges, on dark surfaces and in random speckles/blobs.
 
+A dataset with a look (``station.data.look``, e.g. ``--look cornell``) draws these with the look's
+ranges instead, aims a close-up camera at one object (``closeup_camera``), may cast shadows,
+re-encodes some images as JPEG and uses the look's depth sensor (``DEPTH_SENSORS``); see
+``station.data.closeups``.
+
 Everything takes a ``numpy.random.Generator`` so the dataset stays a pure function of its seed.
 """
 
@@ -66,15 +71,17 @@ def random_table_rgba(rng: np.random.Generator) -> tuple[float, float, float, fl
     return (float(r), float(g), float(b), 1.0)
 
 
-def random_lights(rng: np.random.Generator) -> list[LightParameter]:
-    """1-3 directional lights from above at random elevations and azimuths, plus sometimes a
-    camera-frame fill light (VTK's default headlight is replaced as soon as lights are given)."""
+def random_lights(rng: np.random.Generator, elevation_deg: tuple[float, float] = (35.0, 90.0),
+                  colour_spread: float = 0.08) -> list[LightParameter]:
+    """1-3 directional lights from above at random elevations (``elevation_deg``) and azimuths,
+    tinted warm or cool by up to ``colour_spread``, plus sometimes a camera-frame fill light
+    (VTK's default headlight is replaced as soon as lights are given)."""
     lights = []
     for i in range(int(rng.integers(1, 4))):
-        elev = math.radians(rng.uniform(35, 90))
+        elev = math.radians(rng.uniform(*elevation_deg))
         az = rng.uniform(0, 2 * math.pi)
         d = np.array([math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), -math.sin(elev)])
-        warm = rng.uniform(-0.08, 0.08)
+        warm = rng.uniform(-colour_spread, colour_spread)
         color = tuple(float(np.clip(c, 0, 1)) for c in (1.0, 1.0 - abs(warm) * 0.5, 1.0 - warm))
         inten = float(rng.uniform(0.5, 1.1) if i == 0 else rng.uniform(0.15, 0.5))
         lights.append(LightParameter(type="directional", direction=d, intensity=inten,
@@ -126,6 +133,24 @@ def look_at(eye_W: np.ndarray, target_W: np.ndarray, up_W=(1.0, 0.0, 0.0), roll_
     X[:3, :3] = np.column_stack([c * x + s * y, -s * x + c * y, z])
     X[:3, 3] = eye
     return X
+
+
+def closeup_camera(rng: np.random.Generator, centre_W, extent_m: float, fx: float, short_px: int,
+                   fill=(0.2, 0.5), distance_m=(0.25, 1.2), tilt_deg: float = 20.0,
+                   roll_deg: float = 180.0, aim_sigma: float = 0.15) -> np.ndarray:
+    """A camera pose X_WC aimed at one object: from the distance at which its largest extent
+    ``extent_m`` spans a fraction (uniform in ``fill``) of the image's short side ``short_px``
+    (clamped to ``distance_m``), the optical axis tilted by up to ``tilt_deg`` from the vertical,
+    turned by up to +-``roll_deg``, aimed at ``centre_W`` + N(0, ``aim_sigma`` x extent) in x, y."""
+    f = rng.uniform(*fill)
+    d = float(np.clip(fx * extent_m / (f * short_px), *distance_m))
+    tilt = math.radians(tilt_deg) * math.sqrt(rng.random())
+    az = rng.uniform(-math.pi, math.pi)
+    roll = math.radians(rng.uniform(-roll_deg, roll_deg))
+    target = np.asarray(centre_W, float).copy()
+    target[:2] += rng.normal(0, aim_sigma * extent_m, 2)
+    eye = target + d * np.array([math.sin(tilt) * math.cos(az), math.sin(tilt) * math.sin(az), math.cos(tilt)])
+    return look_at(eye, target, roll_rad=roll)
 
 
 def sample_camera(rng: np.random.Generator, target_xy, height_m=(0.6, 1.0), tilt_deg: float = 18.0,
@@ -204,6 +229,9 @@ class RgbNoiseParams:
     object_texture_prob: float = 0.5
     object_texture_contrast: tuple[float, float] = (0.1, 0.45)
     blur_prob: float = 0.2
+    blur_sigma_px: tuple[float, float] = (0.4, 1.0)
+    jpeg_prob: float = 0.0                 # re-encoded as JPEG (its block artefacts) this often
+    jpeg_quality: tuple[float, float] = (35.0, 95.0)
 
 
 def augment_rgb(rgb: np.ndarray, label_obj: np.ndarray | None, rng: np.random.Generator,
@@ -237,16 +265,28 @@ def augment_rgb(rgb: np.ndarray, label_obj: np.ndarray | None, rng: np.random.Ge
     cv2.pow(img, rng.uniform(*p.gamma_range), dst=img)
     img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(p.pixel_noise_sigma)
     if rng.random() < p.blur_prob:
-        img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.4, 1.0))
+        img = cv2.GaussianBlur(img, (0, 0), rng.uniform(*p.blur_sigma_px))
     img *= np.float32(255)
     img += np.float32(0.5)
     np.clip(img, 0, 255, out=img)
-    return img.astype(np.uint8)
+    out = img.astype(np.uint8)
+    if p.jpeg_prob > 0 and rng.random() < p.jpeg_prob:
+        out = jpeg_roundtrip(out, int(round(rng.uniform(*p.jpeg_quality))))
+    return out
 
 
-@dataclass
+def jpeg_roundtrip(rgb: np.ndarray, quality: int) -> np.ndarray:
+    """``rgb`` (uint8 RGB) encoded as a JPEG of ``quality`` and decoded: its block artefacts."""
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("OpenCV could not encode a JPEG")
+    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+@dataclass(frozen=True)
 class DepthNoiseParams:
-    """A structured-light / active-stereo depth camera (RealSense D415-like)."""
+    """A structured-light / active-stereo depth camera (RealSense D415-like by default;
+    ``DEPTH_SENSORS`` names the models)."""
 
     sigma_a_m: float = 0.0012            # axial noise sigma(z) = a + b (z - 0.4)^2
     sigma_b_m: float = 0.0019
@@ -262,6 +302,15 @@ class DepthNoiseParams:
     min_range_m: float = 0.16
     max_range_m: float = 2.0
     lateral_jitter_px: float = 0.5
+
+
+# the depth cameras a look may name (look.DepthSensor): the Cornell images were taken with a
+# Kinect (v1): a wider baseline, coarser disparity steps (1/8 px at fx 580) and a 0.4 m near limit
+DEPTH_SENSORS = {
+    "realsense": DepthNoiseParams(),
+    "kinect": DepthNoiseParams(quant_c=0.00285, baseline_m=0.075, min_range_m=0.4,
+                               edge_drop_prob=0.65, lateral_jitter_px=0.8),
+}
 
 
 def depth_noise(depth_m: np.ndarray, rgb: np.ndarray | None, fx: float, rng: np.random.Generator,
@@ -332,8 +381,9 @@ class ViewAppearance:
 
 def sample_view(rng: np.random.Generator, object_ids, X_WC_nominal: np.ndarray,
                 table_rgba=None, keep_colors: dict | None = None,
-                trans_m: float = 0.01, rot_deg: float = 1.5) -> ViewAppearance:
-    """Random colours for the objects (or ``keep_colors``), the table, and a jittered camera."""
-    cols = {int(i): (keep_colors or {}).get(int(i)) or random_rgba(rng) for i in object_ids}
+                trans_m: float = 0.01, rot_deg: float = 1.5, dark_prob: float = 0.12) -> ViewAppearance:
+    """Random colours for the objects (or ``keep_colors``; near-black with ``dark_prob``), the
+    table, and a jittered camera."""
+    cols = {int(i): (keep_colors or {}).get(int(i)) or random_rgba(rng, dark_prob) for i in object_ids}
     return ViewAppearance(cols, table_rgba or random_table_rgba(rng),
                           jitter_pose(X_WC_nominal, rng, trans_m, rot_deg))

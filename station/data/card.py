@@ -66,6 +66,15 @@ def class_table(manifest: dict, positives_by_object: dict[str, int]) -> list[dic
     return [{"class": k, **v} for k, v in sorted(rows.items())]
 
 
+def look_lines(look: dict | None) -> list[str]:
+    """The card's line on what the camera saw: the look and every setting behind it (none for
+    the station's views)."""
+    if not look:
+        return []
+    shown = ", ".join(f"{k} {v}" for k, v in look.items() if k != "name")
+    return [f"- Look `{look.get('name')}` (station/data/look.py): {shown}."]
+
+
 def card_text(manifest: dict, classes: list[dict], runs: list[dict], name: str) -> str:
     c = manifest["counts"]
     gen = manifest["generator"]
@@ -78,6 +87,7 @@ def card_text(manifest: dict, classes: list[dict], runs: list[dict], name: str) 
              "## How it was made", "", "```", manifest.get("command") or "(command not recorded)", "```", "",
              f"- Seed {manifest['seed']}; objects `{gen.get('objects')}`, up to {gen.get('max_objects')} "
              f"per scene, {gen.get('views')} views per settled scene; engine `{gen['engine'].get('name')}`.",
+             *look_lines(gen.get("look")),
              f"- Code: {', '.join(sorted({r['commit'] for r in runs})) or 'unknown'}.",
              f"- Generation time: {wall / 60:.1f} min over {len(runs)} run(s) "
              f"({c['images'] / max(wall, 1e-9):.2f} images/s): "

@@ -37,7 +37,7 @@ from perception.camera import CameraIntrinsics, depth_to_mm
 from perception.grasp import Grasp
 from perception.reporting import write_json
 from station.data import appearance as ap
-from station.data import card, files
+from station.data import card, closeups, files
 from station.data.spec import (
     FORMAT,
     VERSION,
@@ -142,8 +142,11 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
     specs = [object_spec(i, cfg.seed) for i in oids]
     app_rng = np.random.default_rng([cfg.seed, s, 1])
     camera = default_camera()
-    lights = ap.random_lights(app_rng)
-    camera.renderer_class = RenderEngineVtkParams(lights=lights, cast_shadows=False)
+    look = cfg.look
+    if look is None:
+        camera.renderer_class = RenderEngineVtkParams(lights=ap.random_lights(app_rng), cast_shadows=False)
+    else:
+        closeups.set_scene_camera(camera, look, app_rng)
     background = ap.random_background(app_rng)
     camera.background = Rgba(*background, 1.0)
     scene_cfg = SceneConfig(table_rgba=list(ap.random_table_rgba(app_rng)), cache_dir=cfg.cache_dir,
@@ -179,17 +182,21 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
            else np.asarray(config.scene.workspace_center, float))
     png_noisy, png_flat = ((files.PNG_NOISY, files.PNG_FLAT) if engine.png == "fast"
                            else (files.PNG_PARAMS, files.PNG_PARAMS))
+    attempts = CAMERA_ATTEMPTS if look is not None or engine.camera == "orbit" else 1
     for v in todo:
         ta = time.perf_counter()
-        for attempt in range(CAMERA_ATTEMPTS if engine.camera == "orbit" else 1):
+        for attempt in range(attempts):
             rng = np.random.default_rng([cfg.seed, s, 100 + v] + ([attempt] if attempt else []))
-            if engine.camera == "orbit":
+            if look is not None:
+                X_nominal, aimed = closeups.aim_camera(rng, look, station, on_table, intr)
+            elif engine.camera == "orbit":
                 X_nominal = ap.sample_camera(rng, aim, engine.height_m, engine.tilt_deg,
                                              engine.roll_deg, engine.target_sigma_m)
             else:
                 X_nominal = config.X_WC
             view = ap.sample_view(rng, [sp.object_id for sp in specs], X_nominal,
-                                  trans_m=cfg.camera_jitter_m, rot_deg=cfg.camera_jitter_deg)
+                                  trans_m=cfg.camera_jitter_m, rot_deg=cfg.camera_jitter_deg,
+                                  **({} if look is None else {"dark_prob": look.dark_object_prob}))
             if rng.random() < 0.5:   # keep the scene's table colour half of the time
                 view.table_rgba = tuple(config.scene.table_rgba)
             for obj in station.objects:
@@ -201,12 +208,16 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
                 check_view(cap.label, cap.depth_m, on_ids, s, v, view.X_WC)
                 break
             except BrokenViewError:
-                if attempt + 1 >= (CAMERA_ATTEMPTS if engine.camera == "orbit" else 1):
+                if attempt + 1 >= attempts:
                     raise
         tb = time.perf_counter()
         label = cap.label.astype(np.uint16)
-        rgb = ap.augment_rgb(cap.rgb, label, rng)
-        depth = ap.depth_noise(np.nan_to_num(cap.depth_m, nan=0.0), cap.rgb, intr.fx, rng)
+        if look is None:
+            rgb = ap.augment_rgb(cap.rgb, label, rng)
+            depth = ap.depth_noise(np.nan_to_num(cap.depth_m, nan=0.0), cap.rgb, intr.fx, rng)
+        else:
+            rgb, depth = closeups.camera_images(look, cap, label, view.table_rgba, aimed, intr,
+                                                view.X_WC, rng)
         tc = time.perf_counter()
         proj = project_labels(labels3d, intr, view.X_WC)
         iid = ids[v]
@@ -268,7 +279,8 @@ def _sample_meta(iid, s, v, is_test, intr, view, config, on_table, proj, settle)
         "appearance": {"object_rgba": {str(k): list(c) for k, c in view.object_rgba.items()},
                        "table_rgba": list(view.table_rgba),
                        "background_rgb": [bg.r(), bg.g(), bg.b()],
-                       "lights": [ap.light_dict(light) for light in config.camera.renderer_class.lights]},
+                       "lights": [ap.light_dict(light) for light in config.camera.renderer_class.lights],
+                       **({"cast_shadows": True} if config.camera.renderer_class.cast_shadows else {})},
         "settle": {"settled": bool(settle.settled), "sim_time_s": float(settle.sim_time_s),
                    "max_speed": float(settle.max_speed), "off_table": list(settle.off_table)}
         if settle is not None else None,
@@ -300,8 +312,8 @@ def check_resume(cfg: GenConfig, engine: Engine | None = None) -> None:
         old = json.loads(p.read_text())
     except ValueError:
         raise SettingsMismatchError(f"{p}: not valid JSON; use another --out") from None
-    diff = {k: (old.get(k), v) for k, v in resume_key(cfg, engine or Engine()).items()
-            if old.get(k) != v}
+    new = resume_key(cfg, engine or Engine())
+    diff = {k: (old.get(k), new.get(k)) for k in {**old, **new} if old.get(k) != new.get(k)}
     if diff:
         shown = ", ".join(f"{k} {a!r} (now {b!r})" for k, (a, b) in diff.items())
         raise SettingsMismatchError(f"{cfg.out} was generated with other settings: {shown}; "

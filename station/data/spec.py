@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from station.data.look import Look
+
 FORMAT = "grasp-station-dataset"
 VERSION = 1
 OBJECT_KINDS = ("categories", "household", "random", "mixed")
@@ -55,9 +57,21 @@ class GenConfig:
     camera_jitter_deg: float = 2.0
     cache_dir: str = ".cache/objects"
     command: str = ""
+    look: Look | None = None          # None: the station's views (station.data.look)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.look, dict):
+            self.look = Look.from_dict(self.look)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The settings as plain JSON; ``look`` only when there is one (a dataset made without one
+        records exactly what earlier code did)."""
+        d = asdict(self)
+        if self.look is None:
+            del d["look"]
+        else:
+            d["look"] = self.look.to_dict()
+        return d
 
     def resume_key(self) -> dict:
         """The settings a resumed run must share (``generator.json``): all but out/command/scenes."""
@@ -160,7 +174,7 @@ def scene_plan(cfg: GenConfig, s: int, universe=None) -> tuple[bool, list[int]]:
     is_test = bool(rng.random() < cfg.test_fraction)
     if cfg.objects == "categories":
         return is_test, _plan_categories(cfg, rng, is_test, gen, test)
-    p = np.asarray(N_OBJECTS_P[: cfg.max_objects + 1], float)
+    p = np.asarray(objects_p(cfg, N_OBJECTS_P)[: cfg.max_objects + 1], float)
     n = int(rng.choice(len(p), p=p / p.sum()))
     pools = {"household": [i for i in hh if (i in test) == is_test],
              "random": [i for i in gen if (i in test) == is_test]}
@@ -180,10 +194,15 @@ def scene_plan(cfg: GenConfig, s: int, universe=None) -> tuple[bool, list[int]]:
     return is_test, chosen
 
 
+def objects_p(cfg: GenConfig, default: tuple[float, ...]) -> tuple[float, ...]:
+    """The probabilities of 0, 1, 2, ... objects in a scene: the look's, or the mode's ``default``."""
+    return default if cfg.look is None else cfg.look.objects_p
+
+
 def _plan_categories(cfg: GenConfig, rng, is_test: bool, gen, test) -> list[int]:
     """Objects of a "categories" scene: each slot a category instance (probability
     category_fraction; category uniform, then instance) or a random shape; no repeats."""
-    p = np.asarray(N_OBJECTS_P_CATEGORIES[: cfg.max_objects + 1], float)
+    p = np.asarray(objects_p(cfg, N_OBJECTS_P_CATEGORIES)[: cfg.max_objects + 1], float)
     n = int(rng.choice(len(p), p=p / p.sum()))
     by_cat: dict[int, list[int]] = {}
     rand: list[int] = []
