@@ -160,9 +160,9 @@ def _top_view(h=240, w=320):
 
 def test_table_xy_back_projects_onto_the_plane():
     _, _, depth, intr, X = _top_view()
-    xy = table_xy(depth, intr, X)
-    assert np.allclose(xy[120, 160], [0.0, 0.0], atol=0.002)
-    assert np.hypot(*(xy[230, 310] - xy[120, 160])) == pytest.approx(0.5 * math.hypot(150, 110) / 200, rel=0.02)
+    xy = table_xy(depth, intr, X, np.array([120 * 320 + 160, 230 * 320 + 310]))
+    assert np.allclose(xy[0], [0.0, 0.0], atol=0.002)
+    assert np.hypot(*(xy[1] - xy[0])) == pytest.approx(0.5 * math.hypot(150, 110) / 200, rel=0.02)
 
 
 def _paint(rgb, label, depth, intr, X, board_prob, side, wall_prob, seed=0):
