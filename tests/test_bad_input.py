@@ -113,7 +113,7 @@ PATHS = {
 TEXT = {("scene", "--objects"), ("pick", "--objects"), ("clear", "--objects"), ("validate-labels", "--objects"),
         ("scene", "--meshcat-host"), ("pick", "--sources"), ("pick", "--only"), ("validate-labels", "--only"),
         ("pick", "--ray"), ("clear", "--ray"), ("dataset", "--ray"), ("train", "--device"), ("train", "--set"),
-        ("soak", "--sources"), ("soak", "--policies")}
+        ("soak", "--sources"), ("soak", "--policies"), ("dataset", "--randomise"), ("bench dataset", "--randomise")}
 
 
 def _name(a: argparse.Action) -> str:
