@@ -45,6 +45,7 @@ import time
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
@@ -118,26 +119,37 @@ class MotionParams:
 
 
 class ArmModel:
-    """Kinematics-only iiwa plant with the grasp frame G fixed to the flange.
+    """Kinematics-only arm plant with the grasp frame G fixed to the flange.
 
-    ``X_EB``: the gripper body (mounting face) in the flange frame ``iiwa_link_ee``; the grasp
-    frame's offset in the body comes from models/wsg50.sdf. ``X_WBase``: the arm base in the world.
+    By default our arm (models/iiwa14.sdf) with our gripper's grasp frame (models/wsg50.sdf's
+    ``grasp_frame``, the gripper body at ``X_EB`` in the flange frame ``iiwa_link_ee``). A station
+    built from another scenario gives its own: ``arm_url`` (a ``package://`` or ``file://`` URL,
+    resolved by a parser that ``configure_parser`` sets up), the arm's ``base_frame`` and
+    ``ee_frame``, and ``X_EG`` (G in the ee frame, as loaded). ``X_WBase``: the arm base in the world.
     """
 
     def __init__(self, X_WBase=None, X_EB=None, nominal_q=IIWA_HOME_Q,
-                 iiwa_sdf: Path = IIWA_SDF, wsg_sdf: Path = WSG_SDF, ee_frame: str = "iiwa_link_ee"):
+                 iiwa_sdf: Path = IIWA_SDF, wsg_sdf: Path = WSG_SDF, ee_frame: str = "iiwa_link_ee", *,
+                 X_EG=None, arm_url: str | None = None, base_frame: str = "iiwa_link_0",
+                 configure_parser: Callable[[Parser], None] | None = None):
         X_WBase = RigidTransform() if X_WBase is None else RigidTransform(as_pose_matrix(X_WBase))
-        X_EB = RigidTransform() if X_EB is None else RigidTransform(as_pose_matrix(X_EB))
         self.p_WBase = X_WBase.translation().copy()
-        # The grasp frame in the gripper body, read from the gripper model.
-        tmp = MultibodyPlant(0.0)
-        wsg = Parser(tmp).AddModels(str(wsg_sdf))[0]
-        X_BG = tmp.GetFrameByName("grasp_frame", wsg).GetFixedPoseInBodyFrame()
-        self.X_EG = X_EB @ X_BG
+        if X_EG is None:
+            # The grasp frame in the gripper body, read from the gripper model.
+            X_EB = RigidTransform() if X_EB is None else RigidTransform(as_pose_matrix(X_EB))
+            tmp = MultibodyPlant(0.0)
+            wsg = Parser(tmp).AddModels(str(wsg_sdf))[0]
+            self.X_EG = X_EB @ tmp.GetFrameByName("grasp_frame", wsg).GetFixedPoseInBodyFrame()
+        else:
+            self.X_EG = RigidTransform(as_pose_matrix(X_EG))
 
         plant = MultibodyPlant(0.0)
-        self.iiwa = Parser(plant).AddModels(str(iiwa_sdf))[0]
-        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("iiwa_link_0", self.iiwa), X_WBase)
+        parser = Parser(plant)
+        if configure_parser is not None:
+            configure_parser(parser)
+        models = parser.AddModelsFromUrl(arm_url) if arm_url else parser.AddModels(str(iiwa_sdf))
+        self.iiwa = models[0]
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(base_frame, self.iiwa), X_WBase)
         ee = plant.GetFrameByName(ee_frame, self.iiwa)
         self.frame_G = plant.AddFrame(FixedOffsetFrame("grasp_frame", ee, self.X_EG))
         plant.Finalize()

@@ -54,7 +54,8 @@ def plan_pick(candidates: list[Grasp], depth_m: np.ndarray, intrinsics: CameraIn
         candidates, policy, depth_m=depth_m, intrinsics=intrinsics, X_WC=X_WC, table_z=table_z)
 
     def lazy(g: Grasp):
-        return lambda: backproject_grasp(g, depth_m, intrinsics, X_WC, table_z, params=params)
+        return lambda: backproject_grasp(g, depth_m, intrinsics, X_WC, table_z, planner.gripper,
+                                         params=params)
 
     plan, index, attempts = plan_first_reachable(planner, [(g, lazy(g)) for g in ordered],
                                                  np.asarray(q_start, float), max_attempts)

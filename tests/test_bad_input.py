@@ -373,15 +373,15 @@ def test_ctrl_c_while_torch_imports_is_one_line_and_130(tmp_path, toy):
 
 # ---- --config gets the checks of the flags ------------------------------------------------------
 @pytest.mark.parametrize("yaml, field", [
-    ("plant: {time_step: .nan}", "plant.time_step"),
-    ("plant: {time_step: .inf}", "plant.time_step"),
+    ("plant_config: {time_step: .nan}", "plant_config.time_step"),
+    ("plant_config: {time_step: .inf}", "plant_config.time_step"),
     ("scene: {seed: -5}", "scene.seed"),
     ("scene: {object_scale: .nan}", "scene.object_scale"),
-    ("camera: {width: 0}", "camera.width"),
-    ("camera: {fps: 0}", "camera.fps"),
-    ("camera: {focal: !FocalLength {x: -1}}", "camera.focal.x"),
-    ("plant: {contact_model: bogus}", "contact_model"),
-    ("plant: {stiction_tolerance: -1}", "plant.stiction_tolerance"),
+    ("cameras: {camera: {width: 0}}", "cameras.camera.width"),
+    ("cameras: {camera: {fps: 0}}", "cameras.camera.fps"),
+    ("cameras: {camera: {focal: !FocalLength {x: -1}}}", "cameras.camera.focal.x"),
+    ("plant_config: {contact_model: bogus}", "contact_model"),
+    ("plant_config: {stiction_tolerance: -1}", "plant_config.stiction_tolerance"),
     ("scene: {objects: []}", "scene.objects"),
     ("scene: [1]", "mapping"),
     ("", "empty file"),
@@ -401,13 +401,19 @@ def test_every_number_field_of_the_config_refuses_nan_inf_and_out_of_range():
     from station.sim.limits import FIELDS
 
     for name, r in FIELDS.items():
-        part, attr = name.split(".")
+        part, attr = name.split(".", 1)
         bad = ["-1e9", "1e30"] + ([".nan", ".inf", "-.inf"] if r.kind is float else ["99999999999", "-7"])
         if r.lo is not None and (r.lo > 0 or r.lo_open):
             bad.append("0")
+        camera_field = attr.startswith("*.")    # a field of every camera: the default camera's
+        attr = attr.removeprefix("*.")
         for v in bad:
-            with pytest.raises(ValueError, match=rf"c\.yaml: .*{part}.*{attr}"):
-                StationConfig.from_yaml_text(f"{part}: {{{attr}: {v}}}\n", "c.yaml")
+            if camera_field:
+                text, named = f"{part}: {{camera: {{{attr}: {v}}}}}\n", rf"{part}\.camera\.{attr}"
+            else:
+                text, named = f"{part}: {{{attr}: {v}}}\n", rf"{part}.*{attr}"
+            with pytest.raises(ValueError, match=rf"c\.yaml: .*{named}"):
+                StationConfig.from_yaml_text(text, "c.yaml")
 
 
 def test_a_flag_and_its_config_field_refuse_with_the_same_words(capsys, tmp_path):

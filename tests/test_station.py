@@ -69,10 +69,10 @@ def test_ports_exported(robot_station):
     sizes_in = {"iiwa.position": 7, "wsg.position": 1, "wsg.force_limit": 1}
     for name, n in sizes_in.items():
         assert d.GetInputPort(name).size() == n
-    assert d.GetOutputPort("iiwa.state").size() == 14
-    assert d.GetOutputPort("wsg.state").size() == 2
+    assert d.GetOutputPort("iiwa.state_estimated").size() == 14
+    assert d.GetOutputPort("wsg.state_measured").size() == 2
     for name in ("camera.rgb_image", "camera.depth_image", "camera.label_image", "body_poses",
-                 "contact_results"):
+                 "contact_results", "iiwa.position_measured", "wsg.force_measured"):
         d.GetOutputPort(name)
     # grasp frame readable from the plant
     ctx = robot_station.plant.CreateDefaultContext()
@@ -89,7 +89,7 @@ def test_arm_reaches_commanded_joint_positions(robot_station):
     sim = Simulator(st.diagram, ctx)
     sim.Initialize()
     sim.AdvanceTo(2.0)
-    state = st.diagram.GetOutputPort("iiwa.state").Eval(ctx)
+    state = st.diagram.GetOutputPort("iiwa.state_estimated").Eval(ctx)
     assert np.abs(state[:7] - q_target).max() < 0.01
     assert np.abs(state[7:]).max() < 0.02
 
@@ -138,7 +138,7 @@ def test_gripper_closes_and_holds_box_while_lifting(contact_model):
     X_WO = plant.EvalBodyPoseInWorld(st.plant_context(sctx), box.body)
     X_WG = plant.CalcRelativeTransform(st.plant_context(sctx), plant.world_frame(), st.grasp_frame())
     lift = X_WO.translation()[2] - z0
-    opening = station.GetOutputPort("wsg.state").Eval(sctx)[0]
+    opening = station.GetOutputPort("wsg.state_measured").Eval(sctx)[0]
     assert abs(lift - 0.20) < 0.01, f"box lifted {lift:.3f} m, expected 0.20"
     assert opening == pytest.approx(0.04, abs=0.003)  # fingers rest on the 4 cm faces
     # the box did not slip in the hand
@@ -179,7 +179,7 @@ def test_a_flat_rim_squeezed_at_the_finger_tips_stays_in_the_hand(yaw_deg):
     sim.AdvanceTo(6.0)
     X_WO_end = plant.EvalBodyPoseInWorld(st.plant_context(sctx), st.objects[0].body)
     lift = X_WO_end.translation()[2] - X_WO.translation()[2]
-    opening = station.GetOutputPort("wsg.state").Eval(sctx)[0]
+    opening = station.GetOutputPort("wsg.state_measured").Eval(sctx)[0]
     assert lift > 0.19, f"glasses lifted {lift:.3f} m, expected 0.20"
     assert opening > 0.03, f"fingers {1000 * opening:.1f} mm apart: the glasses turned in the hand"
 
@@ -247,16 +247,16 @@ def test_same_seed_same_scene():
 
 def test_bad_config_field_is_named(tmp_path):
     p = tmp_path / "station.yaml"
-    p.write_text("plant: {time_step: 0.002}\ncamera_positon: [0, 0, 1]\n")
+    p.write_text("plant_config: {time_step: 0.002}\ncamera_positon: [0, 0, 1]\n")
     with pytest.raises(ValueError, match="camera_positon"):
         StationConfig.from_yaml(p)
-    p.write_text("camera: {width: 320, k1: 0}\n")
+    p.write_text("cameras: {camera: {width: 320, k1: 0}}\n")
     with pytest.raises(ValueError, match="k1"):
         StationConfig.from_yaml(p)
-    p.write_text("plant: {time_step: -1}\n")
+    p.write_text("plant_config: {time_step: -1}\n")
     with pytest.raises(ValueError, match="time_step"):
         StationConfig.from_yaml(p)
-    p.write_text("scene: {count: 3}\ncamera: {width: 320, height: 240, focal: {x: 300, y: 300}}\n")
+    p.write_text("scene: {count: 3}\ncameras: {camera: {width: 320, height: 240, focal: {x: 300, y: 300}}}\n")
     cfg = StationConfig.from_yaml(p)
     assert cfg.scene.count == 3 and cfg.intrinsics.width == 320 and cfg.intrinsics.fx == 300
     assert cfg.intrinsics.cx == 159.5                           # Drake's default principal point
@@ -316,7 +316,7 @@ def test_appearance_from_config_changes_the_image():
 
     base = StationConfig().with_robot(include=False)
     lit = base.with_scene(table_rgba=[0.2, 0.6, 0.3, 1.0])
-    lit.camera = copy.deepcopy(lit.camera)
+    lit.cameras = {"camera": copy.deepcopy(lit.camera)}
     lit.camera.renderer_class = RenderEngineVtkParams(
         lights=[LightParameter(direction=[0.3, 0.2, -1.0], intensity=0.6, frame="world")])
     imgs = []

@@ -93,7 +93,7 @@ def parser() -> common.Parser:
     p.add_argument("--contact", nargs="+", default=["point", "hydroelastic_with_fallback"],
                    choices=["point", "hydroelastic", "hydroelastic_with_fallback"],
                    help="contact models to time, each once (default point hydroelastic_with_fallback)")
-    p.add_argument("--time-step", type=common.field_type("plant.time_step"), nargs="+", default=[0.001],
+    p.add_argument("--time-step", type=common.field_type("plant_config.time_step"), nargs="+", default=[0.001],
                    help="plant time step(s) in seconds, greater than 0 and at most 0.05 (default 0.001)")
     p.add_argument("--no-robot", action="store_true", help="render-only station (dataset setting)")
     common.add_json(p, "out/bench_station.json")

@@ -41,7 +41,7 @@ def parser() -> argparse.ArgumentParser:
                         "default) or the best-scoring (top1)")
     p.add_argument("--max-picks", type=common.positive_int, default=None, help="default 2 x count")
     common.add_json(p)
-    p.add_argument("--config", default=None, help="StationConfig YAML")
+    common.add_config(p)
     common.add_viewer(p)
     p.add_argument("--wall-limit", type=common.float_in(1.0), default=900.0,
                    help="seconds (default 900)")
@@ -61,7 +61,7 @@ def _run(args) -> int:
         common.output_file(args.json)
     if args.record:
         common.output_file(args.record)
-    cfg = common.load_station_config(args.config)
+    cfg = common.load_station_config(args.config, args.package_path)
     objects = common.config_objects(args.objects, cfg, args.config)
     common.object_count(objects, args.count)
     source_options = sources_weights([args.source], args.weights).get(args.source, {})

@@ -289,19 +289,56 @@ def output_dir(path: str | Path) -> Path:
     return p
 
 
-def load_station_config(path: str | None):
-    """The StationConfig of ``--config`` (or the default); errors become UsageError. Its fields
-    are checked with the ranges their flags use (StationConfig.check, station/sim/limits.py) and
-    by Drake's own checks of the plant and camera (StationConfig.from_yaml_text)."""
+def add_config(p) -> None:
+    """``--config SCENARIO.yaml`` and ``--package-path NAME=DIR`` (every command that builds a station)."""
+    p.add_argument("--config", default=None,
+                   help="scenario YAML (Drake's form: directives, model_drivers, cameras, ...; any "
+                        "subset over models/scenarios/default.yaml)")
+    p.add_argument("--package-path", type=package_path, action="append", default=[], metavar="NAME=DIR",
+                   help="a local folder for package://NAME/ (e.g. drake_models=../shared/drake_models: "
+                        "offline, it replaces Drake's download); repeatable")
+
+
+def package_path(text: str) -> tuple[str, str]:
+    """One ``--package-path NAME=DIR``: (NAME, DIR), DIR an existing folder (argparse type)."""
+    name, sep, folder = text.partition("=")
+    if not sep or not name.strip() or not folder.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=DIR, e.g. drake_models=../shared/drake_models, got {text!r}")
+    if not Path(folder).is_dir():
+        raise argparse.ArgumentTypeError(f"{folder}: not a folder")
+    return name.strip(), folder
+
+
+def package_paths(values: list[tuple[str, str]]) -> dict[str, str]:
+    """``--package-path`` values as {NAME: DIR}; a package given twice is a UsageError."""
+    out: dict[str, str] = {}
+    for name, folder in values or []:
+        if name in out:
+            raise UsageError(f"--package-path {name}: given twice")
+        out[name] = folder
+    return out
+
+
+def load_station_config(path: str | None, package_path: list[str] | None = None):
+    """The StationConfig of ``--config`` (or the default) with ``--package-path``; errors become
+    UsageError. Its fields are checked with the ranges their flags use (StationConfig.check,
+    station/sim/limits.py), by Drake's own checks of the plant, and the directives are resolved
+    (every model URL found) before any work."""
     import yaml
 
     from station.sim.config import StationConfig
+    from station.sim.resolve import check_models
 
-    if path is None:
-        return StationConfig()
-    existing_file(path, "station config")
+    paths = package_paths(package_path)
     try:
-        return StationConfig.from_yaml(path)
+        if path is None:
+            config = StationConfig()
+        else:
+            existing_file(path, "station config")
+            config = StationConfig.from_yaml(path)
+        config = config.with_package_paths(paths) if paths else config
+        check_models(config, path or "the default scenario")
+        return config
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""

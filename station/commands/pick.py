@@ -43,7 +43,7 @@ def parser() -> argparse.ArgumentParser:
     common.add_workers(p)
     common.add_ray(p)
     common.add_json(p, "out/pick.json")
-    p.add_argument("--config", default=None, help="StationConfig YAML")
+    common.add_config(p)
     common.add_viewer(p)
     p.add_argument("--open-loop", action="store_true",
                    help="execute with trajectory sources instead of the closed-loop diagram")
@@ -72,7 +72,7 @@ def _run(args) -> int:
         common.output_file(args.json)
     if args.record:
         common.output_file(args.record)
-    config = common.load_station_config(args.config)
+    config = common.load_station_config(args.config, args.package_path)
     objects = common.config_objects(args.objects, config, args.config)
     options = sources_weights(sources, args.weights)
     ray = common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))

@@ -79,7 +79,7 @@ def parser() -> argparse.ArgumentParser:
                    help="scale for user meshes (default from config: 1 = metres, or millimetres "
                         "when a file is longer than 2 m)")
     p.add_argument("--out", default="out/scene", help="output folder (default out/scene)")
-    p.add_argument("--config", default=None, help="StationConfig YAML")
+    common.add_config(p)
     p.add_argument("--no-robot", action="store_true", help="render-only scene (no arm)")
     common.add_viewer(p)
     p.add_argument("--meshcat-host", default="localhost",
@@ -96,7 +96,7 @@ def main(argv: list[str]) -> int:
 
 
 def _run(args) -> int:
-    cfg = common.load_station_config(args.config)
+    cfg = common.load_station_config(args.config, args.package_path)
     out = common.output_dir(args.out)
     changes = {}
     if args.objects is not None:

@@ -54,7 +54,7 @@ def parser() -> argparse.ArgumentParser:
                    help="worker processes (default 1; 0: run the trials in this process)")
     p.add_argument("--recycle-every", type=common.positive_int, default=50,
                    help="trials per worker process before a fresh one replaces it (default 50)")
-    p.add_argument("--config", default=None, help="StationConfig YAML")
+    common.add_config(p)
     return p
 
 
@@ -89,7 +89,7 @@ def _run(args) -> int:
         common.output_file(args.json)
     if args.mesh_dir is not None:
         common.output_dir(args.mesh_dir)
-    config = common.load_station_config(args.config)
+    config = common.load_station_config(args.config, args.package_path)
     opts = SoakOptions(trials=args.trials, seed=args.seed, max_count=args.max_count,
                        kinds=tuple(args.kinds), sources=sources, policies=policies,
                        multi_fraction=args.multi_fraction, wall_limit_s=args.wall_limit,

@@ -20,7 +20,7 @@ def parser() -> argparse.ArgumentParser:
     common.add_objects(p)
     p.add_argument("--only", nargs="*", default=None, help="only objects whose name contains these")
     common.add_seed(p)
-    p.add_argument("--config", default=None, help="StationConfig YAML")
+    common.add_config(p)
     p.add_argument("--wall-limit", type=common.float_in(1.0), default=120.0,
                    help="seconds per execution (timeout)")
     common.add_json(p, "out/validate_labels.json")
@@ -36,7 +36,7 @@ def _run(args) -> int:
     objects = common.objects_arg(args.objects)
     if args.json:
         common.output_file(args.json)
-    config = common.load_station_config(args.config)
+    config = common.load_station_config(args.config, args.package_path)
     common.check_meshes(objects)
     from station.trials.label_validation import (
         print_label_validation,

@@ -53,13 +53,8 @@ from station.labels.labelling import label_objects_3d
 from station.labels.projection import project_labels
 from station.runtime.jobs import map_jobs
 from station.sim.builder import build_station
-from station.sim.config import (
-    RobotConfig,
-    SceneConfig,
-    StationConfig,
-    default_camera,
-    default_plant,
-)
+from station.sim.config import RobotConfig, SceneConfig, StationConfig
+from station.sim.scenario import default_camera, default_plant
 from station.sim.placement import capture, new_scene, object_poses
 
 
@@ -149,7 +144,7 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
     scene_cfg = SceneConfig(table_rgba=list(ap.random_table_rgba(app_rng)), cache_dir=cfg.cache_dir,
                             seed=int(np.random.default_rng([cfg.seed, s, 3]).integers(2**31)))
     # rendering only (no arm), point contact + SAP whatever the station's default
-    config = StationConfig(scene=scene_cfg, plant=default_plant(), camera=camera,
+    config = StationConfig(scene=scene_cfg, plant_config=default_plant(), cameras={"camera": camera},
                            robot=RobotConfig(include=False))
     station = build_station(config, specs)
     t1 = time.perf_counter()

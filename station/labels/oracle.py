@@ -26,11 +26,13 @@ from station.sim.values import Immutable
 class GroundTruth(Immutable):
     """What the simulator knows of a scene: ``scene`` = ((ObjectSpec, X_WO 4x4), ...), and
     optionally its ``labels`` (computed with ``seed``; the oracle labels the scene itself when
-    they are absent, with ``seed`` or its own)."""
+    they are absent, with ``seed`` or its own) and the ``gripper`` the station loaded (the
+    oracle's own when absent)."""
 
     scene: tuple = ()
     labels: SceneLabels | None = None
     seed: int | None = None
+    gripper: GripperGeometry | None = None
 
 
 def label_scene(scene, intrinsics: CameraIntrinsics, X_WC, gripper: GripperGeometry = WSG50,
@@ -70,7 +72,8 @@ class OracleGraspSource:
         if gt.labels is not None:
             return gt.labels
         seed = self.seed if gt.seed is None else gt.seed
-        return label_scene(gt.scene, observation.intrinsics, observation.X_WC, self.gripper, seed,
+        gripper = self.gripper if gt.gripper is None else gt.gripper
+        return label_scene(gt.scene, observation.intrinsics, observation.X_WC, gripper, seed,
                            observation.table_z, self.labeller_params or LabellerParams.for_positives())
 
     def grasps(self, observation: Observation) -> list[Grasp]:

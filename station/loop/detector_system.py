@@ -124,7 +124,7 @@ class GraspDetectorSystem(LeafSystem):
     def __init__(self, source: Any, intrinsics, X_WC, *, table_z: float = 0.0,
                  check_period_s: float = 0.01, scene_objects: list | None = None,
                  label_to_object_id: dict | None = None, table_region: tuple | None = None,
-                 keep_history: bool = True):
+                 keep_history: bool = True, gripper=None):
         super().__init__()
         self.set_name("grasp_detector")
         self.intrinsics = intrinsics
@@ -135,6 +135,7 @@ class GraspDetectorSystem(LeafSystem):
         # (xmin, xmax, ymin, ymax) of "still on the table" for the oracle's scene list
         self.table_region = table_region
         self.keep_history = keep_history
+        self.gripper = gripper              # the station's, for the oracle's ground truth
 
         self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U()))
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F()))
@@ -253,7 +254,7 @@ class GraspDetectorSystem(LeafSystem):
             X = poses[int(body_index)].GetAsMatrix4()
             if self._on_table(X):
                 scene.append((spec, X))
-        return GroundTruth(tuple(scene))
+        return GroundTruth(tuple(scene), gripper=self.gripper)
 
     def _on_table(self, X) -> bool:
         if X[2, 3] < self.table_z - 0.02:
@@ -294,10 +295,11 @@ def add_detector(builder, station_system, station, source, *, table_z: float = 0
     det = builder.AddSystem(GraspDetectorSystem(
         src, station.intrinsics, station.X_WC, table_z=table_z, check_period_s=check_period_s,
         scene_objects=scene_objects, label_to_object_id=station.label_to_object_id(),
-        table_region=table_region))
-    builder.Connect(station_system.GetOutputPort("camera.rgb_image"), det.get_rgb_input_port())
-    builder.Connect(station_system.GetOutputPort("camera.depth_image"), det.get_depth_input_port())
-    builder.Connect(station_system.GetOutputPort("camera.label_image"), det.get_label_input_port())
+        table_region=table_region, gripper=station.gripper))
+    camera = station.config.detector_camera
+    builder.Connect(station_system.GetOutputPort(f"{camera}.rgb_image"), det.get_rgb_input_port())
+    builder.Connect(station_system.GetOutputPort(f"{camera}.depth_image"), det.get_depth_input_port())
+    builder.Connect(station_system.GetOutputPort(f"{camera}.label_image"), det.get_label_input_port())
     if ground_truth:
         builder.Connect(station_system.GetOutputPort("body_poses"), det.get_body_poses_input_port())
     return det

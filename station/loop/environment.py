@@ -5,7 +5,7 @@ Diagram::
     station ──camera.rgb/depth/label──> GraspDetectorSystem ──detection──> GraspSelectorSystem
        ^  ^                                   ^ capture_request                   │ candidates
        │  └──── wsg.position ─────────┐       │                                   v
-       └─────── iiwa.position ────── PickStateMachine <── iiwa.state, wsg.state ──┘
+       └─────── iiwa.position ────── PickStateMachine <── iiwa.state_estimated, wsg.state_measured
 
 One ``Simulator`` runs a whole pick (or a whole table clearing). The grasp source and the selection
 policy are parameters of their systems' contexts: ``reset(seed, source=..., policy=...)`` makes a
@@ -22,13 +22,14 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from planning.backprojection import BackprojectionParams
-from planning.motion import ArmModel, MotionParams, MotionPlanner
+from planning.motion import MotionParams, MotionPlanner
 from station.labels.oracle import GroundTruth
 from station.loop.detector_system import add_detector
 from station.loop.pick_fsm import PickParams, PickStateMachine, PickStatus
 from station.loop.selector import GraspSelectorSystem
 from station.loop.sources import make_source
 from station.sim import placement
+from station.sim.arm import arm_model
 from station.sim.bin import BinSpec, build_station_with_bin
 from station.sim.config import StationConfig
 
@@ -62,7 +63,8 @@ class ClosedLoopPickEnvironment:
         self.meshcat = meshcat
         self.realtime_rate = realtime_rate
         source = resolve_source(source, self.config.scene.seed, source_options)
-        self.planner = MotionPlanner(ArmModel(nominal_q=self.home_q), motion_params or MotionParams())
+        self.planner = MotionPlanner(arm_model(self.station, self.home_q), motion_params or MotionParams(),
+                                     self.station.gripper)
         self.backprojection_params = backprojection_params or BackprojectionParams()
 
         b = DiagramBuilder()
@@ -80,11 +82,12 @@ class ClosedLoopPickEnvironment:
         b.Connect(self.selector.GetOutputPort("candidates"), self.fsm.GetInputPort("candidates"))
         b.Connect(self.fsm.GetOutputPort("capture_request"),
                   self.detector.get_capture_request_input_port())
-        b.Connect(sd.GetOutputPort("iiwa.state"), self.fsm.GetInputPort("iiwa.state"))
-        b.Connect(sd.GetOutputPort("wsg.state"), self.fsm.GetInputPort("wsg.state"))
-        b.Connect(self.fsm.GetOutputPort("iiwa.position"), sd.GetInputPort("iiwa.position"))
-        b.Connect(self.fsm.GetOutputPort("wsg.position"), sd.GetInputPort("wsg.position"))
-        b.Connect(force.get_output_port(), sd.GetInputPort("wsg.force_limit"))
+        port = self.station.port
+        b.Connect(sd.GetOutputPort(port("iiwa.state_estimated")), self.fsm.GetInputPort("iiwa.state_estimated"))
+        b.Connect(sd.GetOutputPort(port("wsg.state_measured")), self.fsm.GetInputPort("wsg.state_measured"))
+        b.Connect(self.fsm.GetOutputPort("iiwa.position"), sd.GetInputPort(port("iiwa.position")))
+        b.Connect(self.fsm.GetOutputPort("wsg.position"), sd.GetInputPort(port("wsg.position")))
+        b.Connect(force.get_output_port(), sd.GetInputPort(port("wsg.force_limit")))
         self.diagram = b.Build()
         self.diagram.set_name("closed_loop_pick")
         # One frame drawn now, of a default context. In this diagram the render engine's first

@@ -172,8 +172,8 @@ class PickStateMachine(LeafSystem):
         self.home_q = np.asarray(home_q, float)
         self.home_opening = float(home_opening_m)
         self._cand = self.DeclareAbstractInputPort("candidates", AbstractValue.Make(EMPTY_SELECTION))
-        self._iiwa_state = self.DeclareVectorInputPort("iiwa.state", 14)
-        self._wsg_state = self.DeclareVectorInputPort("wsg.state", 2)
+        self._iiwa_state = self.DeclareVectorInputPort("iiwa.state_estimated", 14)
+        self._wsg_state = self.DeclareVectorInputPort("wsg.state_measured", 2)
         self.initial_status = PickStatus(iiwa_traj=_const(self.home_q), wsg_traj=_const([self.home_opening]),
                                          q_end=tuple(self.home_q), w_end=self.home_opening)
         self._state = self.DeclareAbstractState(AbstractValue.Make(self.initial_status))

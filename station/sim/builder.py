@@ -1,29 +1,33 @@
-"""``build_station``: the Drake diagram of the pick station.
+"""``build_station``: the Drake diagram of the pick station, built from its scenario.
 
-MultibodyPlant + SceneGraph (VTK renderer, headless), the table (top at z_W = 0), the iiwa14-class
-arm welded on the table at the world origin with the WSG-50-class gripper on its flange, an RGB-D
-camera above the workspace, position control for the arm (InverseDynamicsController on a
-7-DoF model with the gripper lumped) and the gripper (SchunkWsgPositionController), and objects.
+``AddMultibodyPlant`` from ``plant_config`` (Drake's ``ApplyMultibodyPlantConfig``), the models
+of ``directives`` (``ProcessModelDirectives``, packages from station/sim/scenario.py), each camera
+of ``cameras`` (``ApplyCameraConfig``; its housing welded at the camera for the viewer), the
+drivers of ``model_drivers`` (station/sim/drivers.py: ports or LCM), the objects of ``scene``,
+and with a Meshcat ``ApplyVisualizationConfig``. The gripper's grasp frame and geometry come from
+the loaded hand model (station/sim/gripper_model.py).
 
-Exported ports of ``Station.diagram`` (names are the contract for the other modules):
+Exported ports of ``Station.diagram`` in ``DriverMode.PORTS`` (the names of the manipulation
+course's ``MakeHardwareStation``; ``iiwa`` / ``wsg`` are the driven models' names):
 
-===========================  ====  ==========================================================
-``iiwa.position``            in    7 joint position commands (rad)
-``iiwa.state``               out   14 = measured q, v
-``wsg.position``             in    1 commanded finger opening (m, 0 .. 0.110)
-``wsg.force_limit``          in    1 grip force limit (N)
-``wsg.state``                out   2 = opening (m), opening rate (m/s)
-``wsg.force``                out   1 measured grip force (N)
-``camera.rgb_image``         out   ImageRgba8U
-``camera.depth_image``       out   ImageDepth32F, metres along the optical axis
-``camera.label_image``       out   ImageLabel16I (RenderLabel = body index; see placement.capture)
-``body_poses``               out   list of RigidTransform, indexed by BodyIndex
-``contact_results``          out   ContactResults
-===========================  ====  ==========================================================
+=============================  ====  ========================================================
+``iiwa.position``              in    7 joint position commands (rad)
+``iiwa.state_estimated``       out   14 = measured q, estimated v (also ``iiwa.position_measured``,
+                                     ``iiwa.velocity_estimated``, ``iiwa.torque_*``, ...)
+``wsg.position``               in    1 commanded finger opening (m, 0 .. 0.110)
+``wsg.force_limit``            in    1 grip force limit (N)
+``wsg.state_measured``         out   2 = opening (m), opening rate (m/s)
+``wsg.force_measured``         out   1 measured grip force (N)
+``<camera>.rgb_image``         out   ImageRgba8U, one set per camera of ``cameras``
+``<camera>.depth_image``       out   ImageDepth32F, metres along the optical axis
+``<camera>.label_image``       out   ImageLabel16I (RenderLabel = body index; see placement.capture)
+``body_poses``                 out   list of RigidTransform, indexed by BodyIndex
+``contact_results``            out   ContactResults
+=============================  ====  ========================================================
 
-``include_robot=False`` builds only table + objects + camera (no arm ports) for fast dataset
-rendering. Objects are ``station.objects.ObjectSpec`` (parsed via ``add_object_to_plant``) or, for
-tests and quick scripts, ``BoxSpec`` primitives added directly.
+``robot.include: false`` leaves out the driven models (table + objects + cameras: fast dataset
+rendering). Objects are ``station.objects.ObjectSpec`` (parsed via ``add_object_to_plant``) or,
+for tests and quick scripts, ``BoxSpec`` primitives added directly.
 """
 
 from __future__ import annotations
@@ -39,35 +43,30 @@ from pydrake.geometry import (
     Box,
     CollisionFilterDeclaration,
     GeometrySet,
-    MakeRenderEngineVtk,
     ProximityProperties,
     Rgba,
     Role,
     SceneGraph,
     Sphere,
 )
-from pydrake.manipulation import (
-    MakeMultibodyStateToWsgStateSystem,
-    SchunkWsgPositionController,
-)
+from pydrake.lcm import DrakeLcmParams
+from pydrake.manipulation import IiwaDriver, SchunkWsgDriver
 from pydrake.math import RigidTransform
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import (
-    AddMultibodyPlant,
-    CoulombFriction,
-    MultibodyPlant,
-)
-from pydrake.multibody.tree import ModelInstanceIndex, SpatialInertia, UnitInertia
-from pydrake.systems.controllers import InverseDynamicsController
+from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
+from pydrake.multibody.tree import FixedOffsetFrame, ModelInstanceIndex, SpatialInertia
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import StateInterpolatorWithDiscreteDerivative
-from pydrake.systems.sensors import RgbdSensor
+from pydrake.systems.lcm import ApplyLcmBusConfig
+from pydrake.systems.sensors import ApplyCameraConfig
 
 from perception import MODELS_DIR
-from planning.gripper import WSG50
+from planning.gripper import GripperGeometry
 from station.objects import add_object_to_plant, resolve_objects
 from station.objects.spec import safe_name
 from station.sim.config import OBJECT_HYDROELASTIC_MODULUS_PA, StationConfig
+from station.sim.drivers import DriverMode, add_lcm_drivers, add_port_drivers
+from station.sim.gripper_model import hand_grasp_frame
+from station.sim.scenario import NO_LCM, configure_parser, without_models
 
 
 @dataclass
@@ -107,9 +106,12 @@ class Station:
     table: ModelInstanceIndex | None = None
     controller_plant: MultibodyPlant | None = None
     X_WC: np.ndarray = field(default_factory=lambda: np.eye(4))
-    camera_sensor: Any = None
+    camera_sensor: Any = None                  # the detector camera's RgbdSensor
     meshcat: Any = None
     visualizer: Any = None
+    gripper: GripperGeometry = field(default_factory=GripperGeometry)   # as loaded (gripper_model)
+    X_FG: np.ndarray = field(default_factory=lambda: np.eye(4))         # G in the hand's weld frame F
+    drivers: DriverMode = DriverMode.PORTS
 
     @property
     def has_robot(self) -> bool:
@@ -149,8 +151,23 @@ class Station:
         raise KeyError(f"no object with object_id {object_id}")
 
     def grasp_frame(self):
-        """The gripper's grasp frame G (planning/gripper.py convention)."""
+        """The gripper's grasp frame G (planning/gripper.py convention), as the hand model gives
+        it or as station/sim/gripper_model.py finds it."""
         return self.plant.GetFrameByName("grasp_frame", self.wsg)
+
+    @property
+    def arm_name(self) -> str:
+        return self.config.driven(IiwaDriver)
+
+    @property
+    def hand_name(self) -> str:
+        return self.config.driven(SchunkWsgDriver)
+
+    def port(self, name: str) -> str:
+        """A MakeHardwareStation port name for the arm or hand: ``port("iiwa.position")`` is
+        ``<arm model>.position`` (the names follow the scenario's model names)."""
+        model, _, rest = name.partition(".")
+        return f"{ {'iiwa': self.arm_name, 'wsg': self.hand_name}.get(model, model)}.{rest}"
 
     def label_to_object_id(self) -> dict[int, int]:
         """RenderLabel value (the body index) -> object_id, for the objects' bodies."""
@@ -275,33 +292,21 @@ def unique_object_ids(objects: list) -> list:
     return out
 
 
-def _lumped_gripper_controller_plant(config: StationConfig) -> MultibodyPlant:
-    """7-DoF model for inverse dynamics: the arm plus the gripper as one rigid body at the flange."""
-    plant = MultibodyPlant(config.plant.time_step)
-    parser = Parser(plant, "controller")
-    iiwa = parser.AddModels(str(MODELS_DIR / "iiwa14.sdf"))[0]
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("iiwa_link_0", iiwa))
-    m = 0.988 + 2 * 0.05
-    sx, sy, sz = WSG50.palm_size_m
-    inertia = SpatialInertia(m, [0, 0, sz / 2], UnitInertia.SolidBox(sx, sy, sz).ShiftFromCenterOfMass([0, 0, -sz / 2]))
-    body = plant.AddRigidBody("wsg_lumped", iiwa, inertia)
-    plant.WeldFrames(plant.GetFrameByName("iiwa_link_ee", iiwa), body.body_frame())
-    plant.Finalize()
-    return plant
-
-
 # ---------------------------------------------------------------------- the builder
 
 def build_station(config: StationConfig | None = None, objects: list | None = None,
                   meshcat=None, *, add_visualizer: bool = True,
-                  extra_models: Callable[[Any, Any], Any] | None = None) -> Station:
-    """Build the station diagram.
+                  extra_models: Callable[[Any, Any], Any] | None = None,
+                  drivers: DriverMode = DriverMode.PORTS, lcm_buses=None) -> Station:
+    """Build the station diagram from its scenario.
 
     ``extra_models(plant, parser)`` is called before ``Finalize`` to add fixtures such as a bin.
-
     ``objects=None`` resolves ``config.scene`` (objects, count, seed) through
     ``station.objects.resolve_objects``; pass ``[]`` for an empty table. ``meshcat`` (a
-    ``pydrake.geometry.Meshcat``) adds a MeshcatVisualizer and a ContactVisualizer.
+    ``pydrake.geometry.Meshcat``) applies the scenario's ``visualization``. ``drivers``: exported
+    ports (the trials) or LCM (the simulated cell), there on ``lcm_buses`` (a ``LcmBuses``; by
+    default the scenario's ``lcm_buses``, applied with ``ApplyLcmBusConfig``). With ports the
+    buses are Drake's opt-out ``memq://null``: nothing is published.
     """
     config = config or StationConfig()
     if objects is None:
@@ -310,79 +315,96 @@ def build_station(config: StationConfig | None = None, objects: list | None = No
     objects = unique_object_ids(objects)
 
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(config.plant, builder)
-    plant.set_name("plant")
-    scene_graph.AddRenderer(config.camera.renderer_name, MakeRenderEngineVtk(config.render_params()))
+    plant, scene_graph = AddMultibodyPlant(config.plant_config, builder)
     parser = Parser(plant)
-    table = _add_table(plant, scene_graph, parser, config)
-    _add_camera_housing(plant, scene_graph, parser, config.X_WC)
-    iiwa, wsg = _add_robot(plant, scene_graph, parser, config) if config.robot.include else (None, None)
+    configure_parser(parser, dict(config.package_paths))
+    include = config.robot.include
+    directives = config.directives if include else without_models(config.directives, config.model_drivers)
+    models = ProcessModelDirectives(ModelDirectives(directives=directives), plant, parser)
+    table = _colour_table(plant, scene_graph, config)
+    for camera in config.cameras.values():
+        _add_camera_housing(plant, scene_graph, parser, config.X_PB(camera))
+    iiwa = plant.GetModelInstanceByName(config.driven(IiwaDriver)) if include else None
+    wsg = plant.GetModelInstanceByName(config.driven(SchunkWsgDriver)) if include else None
+    if include and config.hydroelastic:
+        _remove_stud_collisions(plant, scene_graph, wsg)
+    frame_F, X_FG, gripper = hand_grasp_frame(config)
+    if include and not plant.HasFrameNamed("grasp_frame", wsg):
+        plant.AddFrame(FixedOffsetFrame("grasp_frame", plant.GetFrameByName(frame_F, wsg),
+                                        RigidTransform(X_FG)))
     if extra_models is not None:
         extra_models(plant, parser)
     added = _add_objects(plant, parser, objects, config)
     plant.Finalize()
-    if config.robot.include:
-        _set_robot_defaults(plant, scene_graph, iiwa, wsg, config)
     station_objects = [StationObject(spec.name, int(spec.object_id), spec, inst,
                                      plant.get_body(plant.GetBodyIndices(inst)[0]),
                                      _object_points(spec)) for spec, inst in added]
 
-    sensor = _add_camera(builder, scene_graph, config)
+    if lcm_buses is None:
+        buses = config.lcm_buses if drivers is DriverMode.LCM else {
+            name: DrakeLcmParams(lcm_url=NO_LCM) for name in config.lcm_buses}
+        lcm_buses = ApplyLcmBusConfig(dict(buses), builder)
+    sensors = {name: _add_camera(builder, config, camera, lcm_buses)
+               for name, camera in config.cameras.items()}
     controller_plant = None
-    if config.robot.include:
-        controller_plant = _add_arm_control(builder, plant, iiwa, config)
-        _add_gripper_control(builder, plant, wsg, config)
+    if include:
+        _set_robot_defaults(plant, scene_graph, iiwa, wsg, config)
+        context = plant.CreateDefaultContext()
+        if drivers is DriverMode.PORTS:
+            controller_plant = add_port_drivers(builder, plant, context, config)
+        else:
+            add_lcm_drivers(builder, plant, config, models, lcm_buses)
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
-    visualizer = None
     if meshcat is not None and add_visualizer:
-        from pydrake.geometry import MeshcatVisualizer
-        from pydrake.multibody.meshcat import ContactVisualizer
+        from pydrake.visualization import ApplyVisualizationConfig
 
-        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
-        ContactVisualizer.AddToBuilder(builder, plant, meshcat)
+        ApplyVisualizationConfig(config.visualization, builder, lcm_buses, plant, scene_graph,
+                                 meshcat=meshcat)
 
     diagram = builder.Build()
     diagram.set_name("station")
     return Station(config=config, diagram=diagram, plant=plant, scene_graph=scene_graph,
                    objects=station_objects, iiwa=iiwa, wsg=wsg, table=table,
-                   controller_plant=controller_plant, X_WC=config.X_WC, camera_sensor=sensor,
-                   meshcat=meshcat, visualizer=visualizer)
+                   controller_plant=controller_plant, X_WC=config.X_WC,
+                   camera_sensor=sensors[config.detector_camera], meshcat=meshcat,
+                   visualizer=_illustration_visualizer(diagram), gripper=gripper, X_FG=X_FG,
+                   drivers=DriverMode(drivers))
 
 
-def _add_table(plant, scene_graph, parser, config: StationConfig) -> ModelInstanceIndex:
-    """The table, top at z_W = 0, in the configured colour."""
-    table = parser.AddModels(str(MODELS_DIR / "table.sdf"))[0]
-    table_body = plant.GetBodyByName("table_top", table)
-    plant.WeldFrames(plant.world_frame(), table_body.body_frame())
-    set_diffuse_colour(plant, scene_graph, table_body, config.scene.table_rgba)
+def _illustration_visualizer(diagram):
+    """The MeshcatVisualizer that ApplyVisualizationConfig added for illustration, if any."""
+    from pydrake.geometry import MeshcatVisualizer
+
+    for system in diagram.GetSystems():
+        if isinstance(system, MeshcatVisualizer) and "illustration" in system.get_name():
+            return system
+    return None
+
+
+def _colour_table(plant, scene_graph, config: StationConfig) -> ModelInstanceIndex | None:
+    """The scene's table colour on the model named ``table`` (when the directives have one)."""
+    if not plant.HasModelInstanceNamed("table"):
+        return None
+    table = plant.GetModelInstanceByName("table")
+    for b in plant.GetBodyIndices(table):
+        set_diffuse_colour(plant, scene_graph, plant.get_body(b), config.scene.table_rgba)
     return table
 
 
 def _add_camera_housing(plant, scene_graph, parser, X_WC: np.ndarray) -> None:
-    """The camera's housing, welded at the nominal X_WC, for the viewer only.
+    """A camera's housing, welded at its nominal pose, for the viewer only.
 
     Its perception role is removed: the housing stays welded at the nominal X_WC while the
     dataset jitters the sensor (RgbdSensor.SetX_PB), so a lens lifted > 15 mm rendered the
     housing's inside (all dark, depth too close = missing, no labels); a camera never sees its
     own housing.
     """
-    mount = parser.AddModels(str(MODELS_DIR / "camera_mount.sdf"))[0]
+    mount = parser.AddModels(str(MODELS_DIR / "camera_mount.sdf"))[-1]
     body = plant.GetBodyByName("camera_link", mount)
     plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform(X_WC))
     for gid in plant.GetVisualGeometriesForBody(body):
         scene_graph.RemoveRole(plant.get_source_id(), gid, Role.kPerception)
-
-
-def _add_robot(plant, scene_graph, parser, config: StationConfig):
-    """The arm welded at the world origin, the gripper welded on its flange."""
-    iiwa = parser.AddModels(str(MODELS_DIR / "iiwa14.sdf"))[0]
-    wsg = parser.AddModels(str(MODELS_DIR / "wsg50.sdf"))[0]
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("iiwa_link_0", iiwa))
-    plant.WeldFrames(plant.GetFrameByName("iiwa_link_ee", iiwa), plant.GetFrameByName("body", wsg))
-    if config.hydroelastic:
-        _remove_stud_collisions(plant, scene_graph, wsg)
-    return iiwa, wsg
 
 
 def _set_robot_defaults(plant, scene_graph, iiwa, wsg, config: StationConfig) -> None:
@@ -395,55 +417,20 @@ def _set_robot_defaults(plant, scene_graph, iiwa, wsg, config: StationConfig) ->
     plant.SetDefaultPositions(wsg, np.array([-half, half]))
 
 
-def _add_camera(builder, scene_graph, config: StationConfig) -> RgbdSensor:
-    """The RGB-D sensor at X_WC, its three images exported as ``camera.*``."""
-    # Drake's CameraConfig makes the cameras; ApplyCameraConfig would also add an LCM image
-    # publisher that renders at ``fps`` all simulation long, where the station renders only when a
-    # capture asks for it
-    color_cam, depth_cam = config.camera.MakeCameras()
-    sensor = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), RigidTransform(config.X_WC),
-                                          color_cam, depth_cam))
-    sensor.set_name("camera")
-    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
-    builder.ExportOutput(sensor.color_image_output_port(), "camera.rgb_image")
-    builder.ExportOutput(sensor.depth_image_32F_output_port(), "camera.depth_image")
-    builder.ExportOutput(sensor.label_image_output_port(), "camera.label_image")
+def _add_camera(builder, config: StationConfig, camera, lcm_buses):
+    """Drake's ApplyCameraConfig (its background as the VTK clear colour), the three images
+    exported as ``<name>.rgb_image`` / ``.depth_image`` / ``.label_image``. On an opt-out bus
+    nothing is published: the station renders only when a capture asks."""
+    import copy
+
+    camera = copy.deepcopy(camera)
+    camera.renderer_class = config.render_params(camera)
+    ApplyCameraConfig(config=camera, builder=builder, lcm_buses=lcm_buses)
+    sensor = builder.GetSubsystemByName(f"rgbd_sensor_{camera.name}")
+    builder.ExportOutput(sensor.color_image_output_port(), f"{camera.name}.rgb_image")
+    builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{camera.name}.depth_image")
+    builder.ExportOutput(sensor.label_image_output_port(), f"{camera.name}.label_image")
     return sensor
-
-
-def _add_arm_control(builder, plant, iiwa, config: StationConfig) -> MultibodyPlant:
-    """Joint position control: desired state from ``iiwa.position``, inverse dynamics on a 7-DoF
-    model with the gripper lumped. Returns that controller plant."""
-    controller_plant = _lumped_gripper_controller_plant(config)
-    n = controller_plant.num_positions()
-    ctrl = builder.AddSystem(InverseDynamicsController(
-        controller_plant, kp=np.full(n, config.robot.iiwa_kp), ki=np.full(n, config.robot.iiwa_ki),
-        kd=np.full(n, config.robot.iiwa_kd), has_reference_acceleration=False))
-    ctrl.set_name("iiwa_controller")
-    builder.Connect(plant.get_state_output_port(iiwa), ctrl.get_input_port_estimated_state())
-    builder.Connect(ctrl.get_output_port_control(), plant.get_actuation_input_port(iiwa))
-    interp = builder.AddSystem(StateInterpolatorWithDiscreteDerivative(
-        n, config.plant.time_step, suppress_initial_transient=True))
-    interp.set_name("iiwa_desired_state")
-    builder.Connect(interp.get_output_port(), ctrl.get_input_port_desired_state())
-    builder.ExportInput(interp.get_input_port(), "iiwa.position")
-    builder.ExportOutput(plant.get_state_output_port(iiwa), "iiwa.state")
-    return controller_plant
-
-
-def _add_gripper_control(builder, plant, wsg, config: StationConfig) -> None:
-    """The WSG position controller: ``wsg.position`` / ``wsg.force_limit`` in, state and force out."""
-    wsg_ctrl = builder.AddSystem(SchunkWsgPositionController(
-        default_force_limit=config.robot.wsg_force_limit_n))
-    wsg_ctrl.set_name("wsg_controller")
-    builder.Connect(plant.get_state_output_port(wsg), wsg_ctrl.get_state_input_port())
-    builder.Connect(wsg_ctrl.get_generalized_force_output_port(), plant.get_actuation_input_port(wsg))
-    builder.ExportInput(wsg_ctrl.get_desired_position_input_port(), "wsg.position")
-    builder.ExportInput(wsg_ctrl.get_force_limit_input_port(), "wsg.force_limit")
-    wsg_state = builder.AddSystem(MakeMultibodyStateToWsgStateSystem())
-    builder.Connect(plant.get_state_output_port(wsg), wsg_state.get_input_port())
-    builder.ExportOutput(wsg_state.get_output_port(), "wsg.state")
-    builder.ExportOutput(wsg_ctrl.get_grip_force_output_port(), "wsg.force")
 
 
 def fix_default_inputs(station: Station, context, q: np.ndarray | None = None,
@@ -456,7 +443,9 @@ def fix_default_inputs(station: Station, context, q: np.ndarray | None = None,
     context = station.station_context(context)
     if q is None:
         q = station.plant.GetPositions(station.plant_context(context), station.iiwa)
-    d.GetInputPort("iiwa.position").FixValue(context, np.asarray(q, float))
-    d.GetInputPort("wsg.position").FixValue(
+    if station.drivers is not DriverMode.PORTS:
+        return
+    d.GetInputPort(station.port("iiwa.position")).FixValue(context, np.asarray(q, float))
+    d.GetInputPort(station.port("wsg.position")).FixValue(
         context, [cfg.robot.wsg_home_opening_m if opening_m is None else float(opening_m)])
-    d.GetInputPort("wsg.force_limit").FixValue(context, [cfg.robot.wsg_force_limit_n])
+    d.GetInputPort(station.port("wsg.force_limit")).FixValue(context, [cfg.robot.wsg_force_limit_n])

@@ -102,7 +102,7 @@ def positive_to(hi: float) -> Range:
     return Range(float, 0.0, hi, lo_open=True)
 
 
-# StationConfig's fields and the flags that set them (station/sim/config.py checks them all, and
+# StationConfig's fields (``cameras.*.x``: field x of every camera) and the flags that set them (station/sim/config.py checks them all, and
 # reads these before Drake's loader: its messages for a bad number do not name the field). The
 # upper ends keep a value in what a table-top station can simulate (a 1e30 camera rate or
 # penetration allowance is finite and still no scene).
@@ -114,21 +114,22 @@ FIELDS: dict[str, Range] = {
     "scene.drop_height_m": Range(float, 0.0, 1.0),
     "scene.settle_max_time_s": positive_to(600.0),
     "scene.settle_speed_tol": positive_to(1.0),
-    "plant.time_step": TIME_STEP,
-    "plant.penetration_allowance": positive_to(0.1),
-    "plant.stiction_tolerance": positive_to(1.0),
-    "camera.width": IMAGE_SIDE,
-    "camera.height": IMAGE_SIDE,
-    "camera.fps": positive_to(1000.0),
-    "camera.clipping_near": positive_to(1000.0),
-    "camera.clipping_far": positive_to(1000.0),
-    "camera.z_near": positive_to(1000.0),
-    "camera.z_far": positive_to(1000.0),
-    "camera.capture_offset": Range(float, 0.0, 3600.0),
-    "camera.output_delay": Range(float, 0.0, 1.0),
-    "robot.iiwa_kp": Range(float, 0.0, 1e6),
-    "robot.iiwa_kd": Range(float, 0.0, 1e6),
-    "robot.iiwa_ki": Range(float, 0.0, 1e6),
+    "plant_config.time_step": TIME_STEP,
+    "plant_config.penetration_allowance": positive_to(0.1),
+    "plant_config.stiction_tolerance": positive_to(1.0),
+    "cameras.*.width": IMAGE_SIDE,
+    "cameras.*.height": IMAGE_SIDE,
+    "cameras.*.fps": positive_to(1000.0),
+    "cameras.*.clipping_near": positive_to(1000.0),
+    "cameras.*.clipping_far": positive_to(1000.0),
+    "cameras.*.z_near": positive_to(1000.0),
+    "cameras.*.z_far": positive_to(1000.0),
+    "cameras.*.capture_offset": Range(float, 0.0, 3600.0),
+    "cameras.*.output_delay": Range(float, 0.0, 1.0),
     "robot.wsg_home_opening_m": positive_to(0.11),
     "robot.wsg_force_limit_n": positive_to(1000.0),
+    "hardware.first_status_timeout_s": positive_to(600.0),
+    "hardware.status_timeout_s": positive_to(10.0),
+    "hardware.velocity_fraction": positive_to(1.0),
+    "hardware.joint_margin_rad": Range(float, 0.0, 0.5),
 }

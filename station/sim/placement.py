@@ -261,9 +261,10 @@ def capture(station: Station, context) -> Capture:
     """Render RGB, depth and labels at the context's state, with the camera and object poses."""
     d = station.diagram
     context = station.station_context(context)
-    rgba = d.GetOutputPort("camera.rgb_image").Eval(context).data
-    depth = d.GetOutputPort("camera.depth_image").Eval(context).data[..., 0].astype(np.float32)
-    label_raw = d.GetOutputPort("camera.label_image").Eval(context).data[..., 0]
+    camera = station.config.detector_camera
+    rgba = d.GetOutputPort(f"{camera}.rgb_image").Eval(context).data
+    depth = d.GetOutputPort(f"{camera}.depth_image").Eval(context).data[..., 0].astype(np.float32)
+    label_raw = d.GetOutputPort(f"{camera}.label_image").Eval(context).data[..., 0]
     depth = depth.copy()
     depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
     return Capture(rgb=np.ascontiguousarray(rgba[..., :3]).copy(), depth_m=depth,

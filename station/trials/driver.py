@@ -14,7 +14,6 @@ from __future__ import annotations
 import time
 
 from planning.grasp_source import GraspSource
-from planning.gripper import WSG50
 from station.labels.label_types import LabellerParams
 from station.labels.matching import matching_positive
 from station.labels.oracle import GroundTruth, label_scene
@@ -65,12 +64,12 @@ def run_trial(executor: TrialExecutor, source: GraspSource, obj_index: int, tria
         scene = tuple((o.spec, poses[o.object_id]) for o in station.objects)
         t = time.perf_counter()
         params = label_params or trial_label_params(source)
-        labels = label_scene(scene, station.intrinsics, station.X_WC, WSG50, ts, TABLE_Z, params)
+        labels = label_scene(scene, station.intrinsics, station.X_WC, station.gripper, ts, TABLE_Z, params)
         tm["label_ms"] = 1000 * (time.perf_counter() - t)
         truths = {ol.object_id: ol.positives for ol in labels.objects}
 
         started = executor.start_pick(simulator, context, source, policy,
-                                      GroundTruth(scene, labels, ts), deadline)
+                                      GroundTruth(scene, labels, ts, station.gripper), deadline)
         tm.update(started.timing)
         res.n_grasps = started.n_grasps
         res.attempts = started.attempts
@@ -91,7 +90,7 @@ def run_trial(executor: TrialExecutor, source: GraspSource, obj_index: int, tria
         oid = judged_object_id(g, started.label, truths, obj.object_id)
         t = time.perf_counter()
         res.detected_by = detection(g, truths.get(oid, []), lambda: matching_positive(
-            scene, oid, g, station.intrinsics, station.X_WC, WSG50, ts, TABLE_Z, params) is not None)
+            scene, oid, g, station.intrinsics, station.X_WC, station.gripper, ts, TABLE_Z, params) is not None)
         res.detected = res.detected_by is not None
         tm["judge_detected_ms"] = 1000 * (time.perf_counter() - t)
 

@@ -22,12 +22,13 @@ from pydrake.trajectories import PiecewisePolynomial
 from perception.grasp import Grasp
 from planning.backprojection import BackprojectionParams
 from planning.grasp_source import GraspSource, Observation, needs_ground_truth
-from planning.motion import ArmModel, MotionParams, MotionPlanner, PickPlan
+from planning.motion import MotionParams, MotionPlanner, PickPlan
 from planning.pick_planning import plan_pick
 from station.labels.oracle import GroundTruth
 from station.loop.environment import ClosedLoopPickEnvironment
 from station.loop.pick_fsm import PickMode, PickParams, PlanOutcome
 from station.sim import placement
+from station.sim.arm import arm_model
 from station.sim.builder import Station, build_station
 from station.sim.config import TABLE_Z, StationConfig
 
@@ -80,11 +81,13 @@ class OpenLoopExecutor:
         self.wsg_source = b.AddSystem(TrajectorySource(self._hold_w))
         self.wsg_source.set_name("wsg_plan")
         force = b.AddSystem(ConstantVectorSource([self.config.robot.wsg_force_limit_n]))
-        b.Connect(self.iiwa_source.get_output_port(), sd.GetInputPort("iiwa.position"))
-        b.Connect(self.wsg_source.get_output_port(), sd.GetInputPort("wsg.position"))
-        b.Connect(force.get_output_port(), sd.GetInputPort("wsg.force_limit"))
+        port = self.station.port
+        b.Connect(self.iiwa_source.get_output_port(), sd.GetInputPort(port("iiwa.position")))
+        b.Connect(self.wsg_source.get_output_port(), sd.GetInputPort(port("wsg.position")))
+        b.Connect(force.get_output_port(), sd.GetInputPort(port("wsg.force_limit")))
         self.diagram = b.Build()
-        self.planner = MotionPlanner(ArmModel(nominal_q=self.home_q), motion_params or MotionParams())
+        self.planner = MotionPlanner(arm_model(self.station, self.home_q), motion_params or MotionParams(),
+                                     self.station.gripper)
         self.backprojection_params = backprojection_params or BackprojectionParams()
         self.meshcat = meshcat
         self.build_s = time.perf_counter() - t0
