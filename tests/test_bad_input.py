@@ -88,7 +88,7 @@ def _options():
 PATHS = {
     ("scene", "--out"): "out_dir", ("scene", "--config"): "in_file", ("scene", "--record"): "out_file",
     ("pick", "--weights"): "in_file", ("pick", "--json"): "out_file", ("pick", "--config"): "in_file",
-    ("pick", "--record"): "out_file",
+    ("pick", "--record"): "out_file", ("pick", "--hardware"): "in_file",
     ("validate-labels", "--config"): "in_file", ("validate-labels", "--json"): "out_file",
     ("clear", "--weights"): "in_file", ("clear", "--json"): "out_file", ("clear", "--config"): "in_file",
     ("clear", "--record"): "out_file",

@@ -138,7 +138,7 @@ package_paths: {}
 hardware:
   first_status_timeout_s: 5.0
   status_timeout_s: 0.25
-  velocity_fraction: 0.5
+  velocity_fraction: 0.9
   joint_margin_rad: 0.05
   workspace_min_m: [0.15, -0.45, 0.0]
   workspace_max_m: [0.85, 0.45, 0.8]

@@ -50,6 +50,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--wall-limit", type=common.float_in(1.0), default=120.0,
                    help="seconds per trial (timeout)")
     p.add_argument("--no-progress", action="store_true", help="no line per trial on stderr")
+    p.add_argument("--hardware", default=None, metavar="SCENARIO",
+                   help="hardware mode: one pick on the real cell of this scenario, through LCM on "
+                        "its lcm_buses (station/commands/pick_hardware.py; tested against the "
+                        "simulated cell only)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="with --hardware: plan and print the motion, send no command")
     return p
 
 
@@ -59,6 +65,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
+    if args.hardware:
+        from station.commands import pick_hardware
+
+        common.existing_file(args.hardware, "scenario")
+        return pick_hardware.run(args, PROG)
+    if args.dry_run:
+        raise common.UsageError("--dry-run: only with --hardware SCENARIO")
     sources = [s.strip() for s in args.sources.split(",")] if args.sources else [args.source]
     unknown = [s for s in sources if s not in source_names()]
     if unknown:

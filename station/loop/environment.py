@@ -63,8 +63,8 @@ class ClosedLoopPickEnvironment:
         self.meshcat = meshcat
         self.realtime_rate = realtime_rate
         source = resolve_source(source, self.config.scene.seed, source_options)
-        self.planner = MotionPlanner(arm_model(self.station, self.home_q), motion_params or MotionParams(),
-                                     self.station.gripper)
+        self.planner = MotionPlanner(arm_model(self.config, self.station.X_FG, self.home_q),
+                                     motion_params or MotionParams(), self.station.gripper)
         self.backprojection_params = backprojection_params or BackprojectionParams()
 
         b = DiagramBuilder()

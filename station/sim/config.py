@@ -88,7 +88,7 @@ class HardwareConfig:
 
     first_status_timeout_s: float = 5.0        # no robot status by then: exit, nothing sent
     status_timeout_s: float = 0.25             # status older than this while running: hold, exit
-    velocity_fraction: float = 0.5             # of the model's joint speed limits
+    velocity_fraction: float = 0.9             # of the model's joint speed limits (plans use 0.8)
     joint_margin_rad: float = 0.05             # inside the model's joint position limits
     # the grasp frame's box in the world (m): the workspace, the home pose, the lift above them
     workspace_min_m: list[float] = field(default_factory=lambda: [0.15, -0.45, 0.0])

@@ -86,8 +86,8 @@ class OpenLoopExecutor:
         b.Connect(self.wsg_source.get_output_port(), sd.GetInputPort(port("wsg.position")))
         b.Connect(force.get_output_port(), sd.GetInputPort(port("wsg.force_limit")))
         self.diagram = b.Build()
-        self.planner = MotionPlanner(arm_model(self.station, self.home_q), motion_params or MotionParams(),
-                                     self.station.gripper)
+        self.planner = MotionPlanner(arm_model(self.config, self.station.X_FG, self.home_q),
+                                     motion_params or MotionParams(), self.station.gripper)
         self.backprojection_params = backprojection_params or BackprojectionParams()
         self.meshcat = meshcat
         self.build_s = time.perf_counter() - t0
