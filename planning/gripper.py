@@ -23,6 +23,12 @@ class GripperGeometry:
     palm_size_m: tuple[float, float, float] = (0.146, 0.052, 0.072)  # x, y, z of the body box
     max_force_n: float = 80.0
     max_speed_m_s: float = 0.42
+    closed_gap_m: float = 0.0           # pad gap with the finger joints at zero (the measured
+                                        # opening q_right - q_left is the gap less this)
+
+    def pad_gap_m(self, joint_opening_m: float) -> float:
+        """The gap between the pads at a measured joint opening (``wsg.state_measured``)."""
+        return joint_opening_m + self.closed_gap_m
 
     @property
     def tip_depth_m(self) -> float:

@@ -48,6 +48,7 @@ def test_drake_models_scenario_follows_the_loaded_gripper():
     # schunk_wsg_50_with_tip.sdf: 2 x 55 mm stroke, point studs 2.5 mm inside each finger box at
     # q = 0 (a 5 mm gap closed), 82 mm fingers in front of a 146 x 72.5 x 50 mm body
     assert g.min_opening_m == pytest.approx(0.005, abs=1e-6)
+    assert g.closed_gap_m == pytest.approx(0.005, abs=1e-6)
     assert g.max_opening_m == pytest.approx(0.115, abs=1e-6)
     assert g.finger_length_m == pytest.approx(0.0829, abs=1e-3)
     assert sorted(g.palm_size_m) == pytest.approx(sorted((0.146, 0.0725, 0.05)), abs=1e-6)

@@ -306,7 +306,7 @@ def package_path(text: str) -> tuple[str, str]:
         raise argparse.ArgumentTypeError(f"expected NAME=DIR, e.g. drake_models=../shared/drake_models, got {text!r}")
     if not Path(folder).is_dir():
         raise argparse.ArgumentTypeError(f"{folder}: not a folder")
-    return name.strip(), folder
+    return name.strip(), str(Path(folder).resolve())      # workers may start elsewhere
 
 
 def package_paths(values: list[tuple[str, str]]) -> dict[str, str]:

@@ -123,7 +123,7 @@ def grasp_frame_and_geometry(plant, scene_graph, context, hand, frame_F) -> tupl
                                          for i in plant.GetJointActuatorIndices(hand))]
     default = GripperGeometry()
     return X_FG, GripperGeometry(
-        max_opening_m=offset + stroke, min_opening_m=max(offset, 0.0),
+        max_opening_m=offset + stroke, min_opening_m=max(offset, 0.0), closed_gap_m=offset,
         finger_length_m=tip - palm_face,
         finger_thickness_m=float(np.ptp(right[:, 0])),
         finger_width_m=float(np.ptp(right[:, 1])),

@@ -153,7 +153,7 @@ def judge_pick(station: Station, context, obj: StationObject, plan: PickPlan,
     width = finger_opening(station, context)
     res.lift_height_m = z_end - TABLE_Z
     res.final_opening_m = width
-    held = between_fingers(end.p_G, width, station.gripper)
+    held = between_fingers(end.p_G, station.gripper.pad_gap_m(width), station.gripper)
     if z_end - TABLE_Z >= LIFT_TARGET_M and held:
         res.success, res.reason = True, PickOutcome.SUCCESS
     elif pushed:
