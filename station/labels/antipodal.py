@@ -138,7 +138,7 @@ class AntipodalScene:
         xr, xl = float(xm.max()), float(xm.min())
         width = xr - xl
         info.update(xl=xl, xr=xr, width=width)
-        if width < p.min_width_m:
+        if width < g.min_opening_m + p.min_width_m:      # the closed fingers' gap, then the margin
             return LabelReason.TOO_THIN, info
         if width + 2 * p.approach_margin_m > g.max_opening_m + 1e-9:
             return LabelReason.TOO_WIDE, info

@@ -26,7 +26,7 @@ class LabelReason(StrEnum):
     NOT_ANTIPODAL = "not_antipodal"    # contact normals outside the friction cone
     TWO_OBJECTS = "two_objects"        # another object lies between the fingers
     WRONG_ANGLE = "wrong_angle"        # a positive turned away from its axis (fails one of the above)
-    TOO_THIN = "too_thin"              # the contact width is below ``min_width_m``
+    TOO_THIN = "too_thin"              # the contact width is below the closed gap + ``min_width_m``
     TIP_CONTACT = "tip_contact"        # the object would be touched only by the finger tips
     MARGINAL = "marginal"              # contact so near the tips that the part may slip below them:
                                        # neither a positive nor a negative (never saved as either)
