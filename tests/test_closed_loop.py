@@ -340,8 +340,8 @@ def _fsm_picks_after_a_miss(grasps, retry) -> list:
     sim = Simulator(fsm)
     ctx = sim.get_mutable_context()
     fsm.GetInputPort("candidates").FixValue(ctx, sel)
-    fsm.GetInputPort("iiwa.state").FixValue(ctx, np.r_[home, np.zeros(7)])
-    fsm.GetInputPort("wsg.state").FixValue(ctx, [0.0, 0.0])       # closed: nothing held
+    fsm.GetInputPort("iiwa.state_estimated").FixValue(ctx, np.r_[home, np.zeros(7)])
+    fsm.GetInputPort("wsg.state_measured").FixValue(ctx, [0.0, 0.0])       # closed: nothing held
     fsm.start(ctx)
     while fsm.status(ctx).mode != "done" and ctx.get_time() < 60.0:
         sim.AdvanceTo(ctx.get_time() + 0.5)
