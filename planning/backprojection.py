@@ -16,6 +16,9 @@ finger tips come within ``tip_clearance_m`` of the table. Each finger then desce
 footprint (finger landing): the grasp is lifted until both tips clear what the depth image shows
 there, and a lift that leaves the tips above everything between the pads (less than
 ``min_pad_overlap_m`` to squeeze) rejects the grasp, so the planner tries the next one.
+A part narrower along the closing axis than the closed fingers' gap plus ``min_part_width_m``
+(the labeller's ``TOO_THIN`` rule) is rejected: Drake's WSG 50 closes to a 5 mm gap between its
+studs, and a screwdriver's 7 mm shaft held there pivoted out of the fingers.
 Optionally (``thin_extent_m`` > 0, off by default: on the bowl's rim it made things worse in
 simulation) thin parts (the object's extent along the closing axis, scanned in the depth image,
 below ``thin_extent_m``) are grasped ``thin_grasp_depth_m`` below their top (the 90th percentile
@@ -54,6 +57,7 @@ class BackprojectionParams:
     max_grasp_fraction: float = 0.6    # ... but at most this fraction of the object's height
     finger_landing: bool = True        # lift the grasp so each finger tip clears its footprint (the bowl: the inner tip no longer lands on the curved inside)
     min_pad_overlap_m: float = 0.002   # a landing lift that leaves the pads less of the object than this rejects the grasp (0 = off)
+    min_part_width_m: float = 0.004    # a part under the closed gap + this is rejected (0 = off)
     thin_extent_m: float = 0.0         # narrower than this along the closing axis = a thin part
     thin_grasp_depth_m: float = 0.008  # ... grasped this far below its top
     tip_clearance_m: float = 0.003     # finger tips stay this far above the table (flat objects)
@@ -287,6 +291,10 @@ def backproject_grasp(grasp: Grasp, depth_m: np.ndarray, intrinsics: CameraIntri
             ends = intersect_horizontal(np.stack([c + (s[lo] - 0.5) * u, c + (s[hi] + 0.5) * u]),
                                         surface_z, intrinsics, X_WC)
             extent = float(np.linalg.norm((ends[1] - ends[0])[:2]))
+    if extent is not None and p.min_part_width_m > 0 and extent < gripper.min_opening_m + p.min_part_width_m:
+        raise BackprojectionError(
+            f"the part is {1000 * extent:.1f} mm across, under the {1000 * gripper.min_opening_m:.1f} mm "
+            f"the closed fingers leave + {1000 * p.min_part_width_m:.0f} mm")
 
     opening = rect_opening_m * (1.0 + p.opening_margin_frac) + p.opening_margin_m
     if extent is not None:

@@ -169,6 +169,32 @@ def test_a_finger_landing_as_high_as_the_object_rejects_the_grasp():
                              params=off).position[2] - WSG50.tip_depth_m > 0.012
 
 
+def test_a_part_thinner_than_the_closed_fingers_gap_is_rejected():
+    """A gripper that closes to a gap (Drake's WSG 50: 5 mm between its studs) cannot squeeze a
+    part under that gap + ``min_part_width_m``: a 6 mm bar is rejected for it, kept for ours
+    (closing to 0), and a 14 mm bar is kept for both."""
+    from planning.gripper import GripperGeometry
+    X_WC = look_at([0.5, 0.0, 0.9], [0.5, 0.0, 0.0])
+    gapped = GripperGeometry(min_opening_m=0.005, closed_gap_m=0.005)
+    X = np.eye(4)
+    X[:3, :3] = top_down_rotation(np.array([1.0, 0.0, 0.0]))
+    X[:3, 3] = [0.5, 0.0, 0.012]
+    g = project_grasp_pose(X, 0.03, 0.02, INTR, X_WC, surface_z=0.012)
+    for width_m, kept_by_gapped in ((0.006, False), (0.014, True)):
+        bar = (0.5 - width_m / 2, 0.5 + width_m / 2, -0.05, 0.05, 0.012)   # long along y
+        depth = render_boxes(X_WC, [bar])
+        ours = backproject_grasp(g, depth, INTR, X_WC, TABLE_Z)
+        assert abs(ours.extent_m - width_m) < 3e-3
+        if kept_by_gapped:
+            assert backproject_grasp(g, depth, INTR, X_WC, TABLE_Z, gapped).extent_m > 0.009
+        else:
+            with pytest.raises(BackprojectionError, match="closed fingers"):
+                backproject_grasp(g, depth, INTR, X_WC, TABLE_Z, gapped)
+    off = BackprojectionParams(min_part_width_m=0.0)
+    bar = (0.497, 0.503, -0.05, 0.05, 0.012)
+    assert backproject_grasp(g, render_boxes(X_WC, [bar]), INTR, X_WC, TABLE_Z, gapped, params=off)
+
+
 def test_segmentation_and_center_policy():
     X_WC = look_at([0.5, 0.0, 0.9], [0.5, 0.0, 0.0])
     boxes = [(0.40, 0.46, -0.10, -0.04, 0.05), (0.55, 0.61, 0.02, 0.10, 0.03)]
