@@ -56,6 +56,10 @@ def parser() -> argparse.ArgumentParser:
                         "simulated cell only)")
     p.add_argument("--dry-run", action="store_true",
                    help="with --hardware: plan and print the motion, send no command")
+    p.add_argument("--camera", default="lcm", choices=("lcm", "realsense"),
+                   help="with --hardware: where the images come from: lcm (the default: "
+                        "DRAKE_RGBD_CAMERA_IMAGES_<camera> on the bus) or realsense (a RealSense on "
+                        "USB, read here; pip install -e '.[realsense]'; tested against a fake device only)")
     return p
 
 
@@ -72,6 +76,8 @@ def _run(args) -> int:
         return pick_hardware.run(args, PROG)
     if args.dry_run:
         raise common.UsageError("--dry-run: only with --hardware SCENARIO")
+    if args.camera != "lcm":
+        raise common.UsageError(f"--camera {args.camera}: only with --hardware SCENARIO")
     sources = [s.strip() for s in args.sources.split(",")] if args.sources else [args.source]
     unknown = [s for s in sources if s not in source_names()]
     if unknown:

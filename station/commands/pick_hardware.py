@@ -1,12 +1,16 @@
-"""``grasp-station pick --hardware SCENARIO.yaml [--dry-run]``: one pick on a real cell.
+"""``grasp-station pick --hardware SCENARIO.yaml [--dry-run] [--camera lcm|realsense]``: one pick
+on a real cell.
 
 The control side only (station/loop/hardware.py) on the scenario's LCM bus: Drake's
 ``drake-iiwa-driver`` and ``drake-schunk-driver`` answer there, and the camera's images come as
-``DRAKE_RGBD_CAMERA_IMAGES_<name>`` (``lcmt_image_array``). It runs in real time: wait for robot
-status (none in ``hardware.first_status_timeout_s``: exit 1, nothing sent), bring the arm home at
-the supervisor's speed limit, detect, plan, pick. A fault (status lost, a command outside the
-workspace box) holds and exits 1 with one line. ``--dry-run`` plans the pick, prints it and
-sends nothing.
+``DRAKE_RGBD_CAMERA_IMAGES_<name>`` (``lcmt_image_array``), or with ``--camera realsense`` from a
+RealSense on USB read in this process (station/sim/realsense.py: intrinsics that differ from the
+scenario camera's exit 2, no frames within 5 s exits 1, both before anything is sent). It runs in
+real time: wait for robot status (none in ``hardware.first_status_timeout_s``: exit 1, nothing
+sent), bring the arm home at the supervisor's speed limit, detect, plan, pick. A fault (status
+lost, a command outside the workspace box) holds and exits 1 with one line; RealSense frames that
+stop coming mid-run end the run there (no further command is sent), one line, exit 1.
+``--dry-run`` plans the pick, prints it and sends nothing.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ def run(args, prog: str) -> int:
 
     from station.loop.hardware import HardwarePickLoop, Outcome
     from station.loop.sources import make_source
+    from station.sim.realsense import RealSenseCamera, RealSenseNoFrames
 
     if args.source == "oracle" or args.sources:
         raise common.UsageError("--hardware: one --source that looks at images (the oracle needs "
@@ -57,17 +62,28 @@ def run(args, prog: str) -> int:
         raise common.UsageError("--hardware: one --policy (top1 or center)")
     config = common.load_station_config(args.hardware, args.package_path)
     url = _bus_url(config)
-    builder = DiagramBuilder()
-    lcm = DrakeLcm(url)
-    builder.AddSystem(LcmInterfaceSystem(lcm))
-    source = make_source(args.source, **({"weights": args.weights} if args.weights else {}))
-    loop = HardwarePickLoop(config, source, lcm, policy=args.policy, dry_run=args.dry_run,
-                            builder=builder)
-    simulator = Simulator(builder.Build())
-    simulator.set_target_realtime_rate(1.0)
-    simulator.Initialize()
-    print(f"hardware mode on {url}{' (dry run: nothing is sent)' if args.dry_run else ''}", flush=True)
-    result = loop.run(simulator, max_s=args.wall_limit)
+    camera = None
+    try:
+        if args.camera == "realsense":   # opened first: a camera that does not fit stops us early
+            camera = RealSenseCamera(config)
+        builder = DiagramBuilder()
+        lcm = DrakeLcm(url)
+        builder.AddSystem(LcmInterfaceSystem(lcm))
+        source = make_source(args.source, **({"weights": args.weights} if args.weights else {}))
+        loop = HardwarePickLoop(config, source, lcm, policy=args.policy, dry_run=args.dry_run,
+                                builder=builder, images=camera)
+        simulator = Simulator(builder.Build())
+        simulator.set_target_realtime_rate(1.0)
+        simulator.Initialize()
+        print(f"hardware mode on {url}, images from {args.camera}"
+              f"{' (dry run: nothing is sent)' if args.dry_run else ''}", flush=True)
+        result = loop.run(simulator, max_s=args.wall_limit)
+    except RealSenseNoFrames as e:       # the camera stopped: the simulator (and every command) with it
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 1
+    finally:
+        if camera is not None:
+            camera.close()
     if result.plan is not None:
         print_plan(result.plan)
     if result.outcome in (Outcome.FAULT, Outcome.TIMEOUT):

@@ -1,10 +1,12 @@
 """``HardwarePickLoop``: the control side alone, for a real cell: the same detector system, selector,
 planner and pick state machine as the simulated closed loop, connected to the robot and camera
-through LCM only (station/sim/interface.py), every command through the ``SafetySupervisor``.
+through LCM only (station/sim/interface.py), every command through the ``SafetySupervisor``. The
+camera's images come over LCM too, unless ``images`` is another system with the same three image
+ports (station/sim/realsense.py: a RealSense read in this process).
 
 Diagram::
 
-    LCM images ──> GraspDetectorSystem ──> GraspSelectorSystem ──> PickStateMachine
+    LCM images (or images) ──> GraspDetectorSystem ──> GraspSelectorSystem ──> PickStateMachine
     IIWA_STATUS, SCHUNK_WSG_STATUS ───────────────────────────────────┘   │ q, w desired
     IIWA_COMMAND, SCHUNK_WSG_COMMAND <── command senders <── SafetySupervisor
 
@@ -55,10 +57,12 @@ class HardwareResult:
 
 class HardwarePickLoop:
     """The control diagram on ``lcm`` (a DrakeLcmInterface); ``builder`` to add it to a larger
-    diagram (tests: one process with the simulated cell), else its own."""
+    diagram (tests: one process with the simulated cell), else its own. ``images``: a system
+    (not yet in a diagram) whose ``<camera>.rgb_image``, ``.depth_image`` and ``.label_image``
+    outputs the detector reads instead of the LCM images."""
 
     def __init__(self, config, source, lcm, *, policy: str = "center", dry_run: bool = False,
-                 builder: DiagramBuilder | None = None):
+                 builder: DiagramBuilder | None = None, images=None):
         self.config, self.dry_run = config, dry_run
         arm, hand = config.driven(IiwaDriver), config.driven(SchunkWsgDriver)
         _, X_FG, gripper = hand_grasp_frame(config)
@@ -77,8 +81,9 @@ class HardwarePickLoop:
         self.supervisor = b.AddSystem(SafetySupervisor(planner.arm, config.hardware, lcm, period,
                                                        gripper.max_opening_m, dry_run))
         camera = config.camera.name
+        images = hw if images is None else b.AddSystem(images)
         for kind in ("rgb", "depth", "label"):
-            b.Connect(hw.GetOutputPort(f"{camera}.{kind}_image"), self.detector.GetInputPort(f"{kind}_image"))
+            b.Connect(images.GetOutputPort(f"{camera}.{kind}_image"), self.detector.GetInputPort(f"{kind}_image"))
         b.Connect(self.detector.get_detection_output_port(), selector.get_input_port(0))
         b.Connect(selector.GetOutputPort("candidates"), self.fsm.GetInputPort("candidates"))
         b.Connect(self.fsm.GetOutputPort("capture_request"), self.detector.get_capture_request_input_port())
