@@ -234,7 +234,7 @@ def test_the_carry_to_the_bin_turns_the_object_with_the_base_not_the_wrist(yaw_d
     assert abs(math.degrees(q_bin[6] - q_lift[6])) < 30.0
     X_WG_bin = fsm.planner.arm.fk(q_bin)
     b = BinSpec()
-    release_z = b.wall_height_m + b.release_gap_m + plan.X_WG_grasp[2, 3]   # its bottom 8 cm above the rim
+    release_z = b.wall_height_m + 0.08 + plan.X_WG_grasp[2, 3]   # its bottom 8 cm above the rim
     assert np.all(np.abs(X_WG_bin.translation() - [*b.center_xy, release_z]) < 0.0101)  # IK's box
     assert X_WG_bin.rotation().matrix()[2, 2] < -0.98             # still pointing down
 
@@ -270,7 +270,21 @@ def test_a_tall_object_is_released_higher_above_the_bin():
 
     b = BinSpec()
     assert b.release_height_m(0.15) - b.release_height_m(0.02) == pytest.approx(0.13)
-    assert b.release_height_m(0.02) - 0.02 > b.wall_height_m      # the bottom clears the rim
+    assert b.release_height_m(0.02) - 0.02 == pytest.approx(b.wall_height_m + 0.08)  # 8 cm above the rim
+
+
+def test_a_deeper_bin_releases_nearer_its_rim_and_never_below_it():
+    """The bin grown for seven scanned YCB objects (12 cm deep) releases 3 cm above its rim, the
+    same 15 cm above its floor as the default bin; a deeper one still 3 cm above the rim."""
+    from dataclasses import replace
+
+    from station.sim.bin import BinSpec
+
+    b = BinSpec()
+    grown, deep = replace(b, wall_height_m=0.12), replace(b, wall_height_m=0.20)
+    assert grown.release_height_m(0.05) == pytest.approx(b.release_height_m(0.05))
+    assert grown.release_height_m(0.05) - 0.05 == pytest.approx(0.12 + 0.03)
+    assert deep.release_height_m(0.05) - 0.05 == pytest.approx(0.20 + 0.03)
 
 
 def test_an_object_resting_on_the_pile_in_the_bin_is_in_the_bin():

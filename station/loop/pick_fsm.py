@@ -316,8 +316,8 @@ class PickStateMachine(LeafSystem):
         return self._bin_q(q_lift, plan, over_z), self._bin_q(q_lift, plan, release_z)
 
     def _release_z(self, plan) -> float:
-        """Grasp-frame height above the bin at which the held object falls only
-        ``BinSpec.release_gap_m`` past the rim: it hangs its grasp height below the frame."""
+        """Grasp-frame height above the bin at which the held object's lowest point is where
+        ``BinSpec.release_height_m`` puts it: the object hangs its grasp height below the frame."""
         return self.bin.release_height_m(plan.X_WG_grasp[2, 3] - self.params.table_z)
 
     def _bin_q(self, q_seed, plan, z_m: float) -> np.ndarray:

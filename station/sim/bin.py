@@ -19,14 +19,19 @@ class BinSpec:
     wall_height_m: float = 0.07
     wall_thickness_m: float = 0.008
     rgba: tuple[float, float, float, float] = (0.25, 0.35, 0.55, 1.0)
-    # the held object's lowest point above the rim when released (the grasp frame went to 0.30 m
-    # whatever the object: a tape roll fell 28 cm, bounced off the pile and out of the bin)
-    release_gap_m: float = 0.08
+    # The held object's lowest point when it is released: ``release_drop_m`` above the bin's
+    # floor, and at least ``min_rim_gap_m`` above its rim. The default 7 cm bin gives 8 cm above
+    # the rim (the grasp frame went to 0.30 m whatever the object: a tape roll fell 28 cm, bounced
+    # off the pile and out); the 12 cm bin grown for seven scanned YCB objects gives 3 cm, where
+    # 8 cm let a 0.4 kg can and a hammer bounce out.
+    release_drop_m: float = 0.15
+    min_rim_gap_m: float = 0.03
 
     def release_height_m(self, hang_m: float) -> float:
         """Grasp frame height to release at, for an object hanging ``hang_m`` below the frame (its
         grasp height above the table: it rested on the table when it was grasped)."""
-        return self.wall_height_m + self.release_gap_m + max(float(hang_m), 0.0)
+        bottom = max(self.release_drop_m, self.wall_height_m + self.min_rim_gap_m)
+        return bottom + max(float(hang_m), 0.0)
 
     @classmethod
     def for_objects(cls, objects) -> "BinSpec":
