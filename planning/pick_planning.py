@@ -2,7 +2,10 @@
 
 The one place where image grasps become a motion: the open-loop trial executor and the closed-loop
 pick state machine both call ``plan_pick``. Candidates are back-projected lazily (only as far down
-the list as the planner has to go) and the first one the arm can reach is planned.
+the list as the planner has to go) and the first one the arm can reach is planned. When none can be
+reached from straight above (an object near the arm's base), the candidates are tried again with
+the approach tilted towards the base (planning/approach_tilt.py), so that a reachable top-down
+grasp anywhere in the list still comes first.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import numpy as np
 
 from perception.camera import CameraIntrinsics
 from perception.grasp import Grasp
+from planning.approach_tilt import tilt_towards_base
 from planning.backprojection import BackprojectionParams, backproject_grasp
 from planning.motion import Attempt, MotionPlanner, PickPlan, plan_first_reachable
 from planning.selection import order_candidates
@@ -57,7 +61,18 @@ def plan_pick(candidates: list[Grasp], depth_m: np.ndarray, intrinsics: CameraIn
         return lambda: backproject_grasp(g, depth_m, intrinsics, X_WC, table_z, planner.gripper,
                                          params=params)
 
-    plan, index, attempts = plan_first_reachable(planner, [(g, lazy(g)) for g in ordered],
-                                                 np.asarray(q_start, float), max_attempts)
+    def lazy_tilted(g: Grasp, tilt_rad: float):
+        return lambda: tilt_towards_base(lazy(g)(), planner.arm.p_WBase, tilt_rad, planner.gripper,
+                                         params.tip_clearance_m)
+
+    q0 = np.asarray(q_start, float)
+    plan, index, attempts = plan_first_reachable(planner, [(g, lazy(g)) for g in ordered], q0,
+                                                 max_attempts)
+    for tilt_rad in planner.params.reach_tilts_rad if plan is None else ():
+        plan, index, more = plan_first_reachable(planner, [(g, lazy_tilted(g, tilt_rad)) for g in ordered],
+                                                 q0, max_attempts)
+        attempts += more
+        if plan is not None:
+            break
     return PlannedPick(ordered, plan, index, attempts, 1000 * (time.perf_counter() - t0),
                        1000 * (time.process_time() - c0))

@@ -271,3 +271,40 @@ def test_unreachable_grasp_falls_back_to_the_next(planner):
     assert len(attempts) == 1 and "Unreachable" in attempts[0].reason
     plan, index, attempts = plan_first_reachable(planner, [("far", far)], planner.arm.nominal_q)
     assert plan is None and index is None and len(attempts) == 1
+
+
+def test_a_tilted_approach_leans_towards_the_base_and_keeps_the_tips_off_the_table():
+    from planning.approach_tilt import tilt_towards_base
+
+    gp = _top_down(0.31, 0.0, 0.02, yaw=math.pi / 2)        # closing axis across the radial x
+    tilted = tilt_towards_base(gp, np.zeros(3), math.radians(25), WSG50, 0.003)
+    z_G = tilted.X_WG[:3, 2]
+    assert z_G[0] < 0 and math.degrees(math.acos(-z_G[2])) == pytest.approx(25.0)
+    np.testing.assert_allclose(tilted.X_WG[:3, 0], gp.X_WG[:3, 0], atol=1e-12)   # fingers level
+    R, p = tilted.X_WG[:3, :3], tilted.X_WG[:3, 3]
+    h = gp.opening_m / 2 + WSG50.finger_thickness_m
+    corners = [R @ [x, y, WSG50.tip_depth_m] + p for x in (h, -h) for y in (0.011, -0.011)]
+    assert min(c[2] for c in corners) >= 0.003 - 1e-9
+    assert p[2] > gp.X_WG[2, 3]                             # raised for the finger width's corner
+    with pytest.raises(BackprojectionError, match="points at the arm's base"):
+        tilt_towards_base(_top_down(0.31, 0.0, 0.02, yaw=0.0), np.zeros(3), math.radians(25), WSG50, 0.003)
+
+
+def test_an_object_too_near_the_base_for_a_top_down_grasp_is_planned_tilted(planner):
+    """At 0.31 m from the base no top-down pose is reachable; with the tilt fallback the same
+    image grasp is planned, its approach leaning towards the base; without it, nothing."""
+    from planning.motion import MotionParams, MotionPlanner
+    from planning.pick_planning import plan_pick
+
+    X_WC = look_at([0.31, 0.0, 0.8], [0.31, 0.0, 0.0])
+    bar = (0.26, 0.36, -0.015, 0.015, 0.04)                 # 10 cm along x, 3 cm across, 4 cm tall
+    depth = render_boxes(X_WC, [bar])
+    truth = _top_down(0.31, 0.0, 0.02, yaw=math.pi / 2).X_WG
+    g = project_grasp_pose(truth, 0.05, 0.02, INTR, X_WC, surface_z=0.04)
+    q0 = planner.arm.nominal_q
+    off = MotionPlanner(planner.arm, replace(MotionParams(), reach_tilts_rad=()))
+    assert plan_pick([g], depth, INTR, X_WC, off, q0).plan is None
+    planned = plan_pick([g], depth, INTR, X_WC, planner, q0)
+    assert planned.plan is not None and planned.index == 0
+    assert planned.plan.X_WG_grasp[0, 2] < -0.3             # z_G leans towards the base (-x)
+    assert "Unreachable" in planned.attempts[0].reason      # the top-down try came first
