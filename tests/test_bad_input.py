@@ -101,7 +101,7 @@ PATHS = {
     ("export-onnx", "--weights"): "in_file", ("export-onnx", "--out"): "out_file",
     ("soak", "--mesh-dir"): "out_dir", ("soak", "--json"): "out_file", ("soak", "--jsonl"): "out_file",
     ("soak", "--config"): "in_file",
-    ("dataset", "--out"): "out_dir",
+    ("dataset", "--out"): "out_dir", ("dataset", "--config"): "in_file",
     ("dataset card", "dir"): "in_dir", ("dataset export", "--src"): "in_dir",
     ("dataset export", "--out"): "out_dir", ("dataset relabel", "dir"): "in_dir",
     ("dataset validate", "root"): "in_dir", ("dataset validate", "--json"): "out_file",

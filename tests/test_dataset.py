@@ -389,3 +389,34 @@ def test_card_counts_classes_and_runs(tiny, capsys):
     assert cli.main(["dataset", "card", str(root), "--log-run", "60", "--workers", "2"]) == 0
     assert len(json.loads((root / "generation_runs.json").read_text())) == len(runs) + 1
     assert f"over {len(runs) + 1} run(s)" in (root / "CARD.md").read_text()
+
+
+def test_labels_follow_the_hand_of_the_scenario(tiny, tmp_path, capsys):
+    """``GenConfig.gripper`` (``dataset --config``'s hand) makes the labels for that hand: one that
+    closes to a 20 mm gap labels no contact under 20 + 4 mm, where ours (closing to 0) labels some
+    on the same scene; the folder records it and refuses a resume with another hand."""
+    from dataclasses import asdict
+
+    from planning.gripper import GripperGeometry
+
+    cfg, root, _ = tiny
+    gapped = asdict(GripperGeometry(min_opening_m=0.020, closed_gap_m=0.020))
+    other = spec.GenConfig(**{**cfg.to_dict(), "out": str(tmp_path / "gapped"), "scenes": 1,
+                              "views": 1, "gripper": gapped})
+    generate.generate(other, workers=1, progress=False)
+
+    def widths(folder: Path) -> list[float]:
+        meta = json.loads((folder / "images" / f"{spec.image_id(cfg, 0, 0)}.json").read_text())
+        return [g["opening_m"] for g in meta["grasps_3d"]]
+
+    ours, theirs = widths(root), widths(tmp_path / "gapped")
+    assert theirs and min(theirs) >= 0.024 - 1e-9
+    assert min(ours) < 0.024
+    assert json.loads((tmp_path / "gapped" / "generator.json").read_text())["gripper"]["min_opening_m"] == 0.020
+    with pytest.raises(SettingsMismatchError, match="gripper"):
+        generate.generate(spec.GenConfig(**{**other.to_dict(), "gripper": None}), workers=1, progress=False)
+    # the command: --package-path needs --config; --config gives the scenario's hand
+    assert cli.main(["dataset", "--out", str(tmp_path / "x"), "--package-path", f"p={tmp_path}"]) == 2
+    assert "--package-path: only with --config" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    assert dataset_generate.labelled_gripper("models/scenarios/default.yaml", [])["min_opening_m"] == 0.0

@@ -3,9 +3,11 @@
     grasp-station dataset --scenes N --out DIR [--seed S] [--workers W] [--ray [ADDRESS]] [--views V]
                           [--objects categories|household|random|mixed] [--export cornell|ivalab]
                           [--look station|cornell [--randomise NAME=VALUE ...]]
+                          [--config SCENARIO.yaml [--package-path NAME=DIR]]
 
 The format is docs/dataset_format.md; how scenes, views and splits are made: ``station.data``.
-Re-running the same command into the same DIR finishes an interrupted dataset; a DIR made with
+``--config`` gives the hand the labels are made for (the scenario's WSG: Drake's closes to a 5 mm
+gap, ours to 0); the views stay the generator's own. Re-running the same command into the same DIR finishes an interrupted dataset; a DIR made with
 other settings is refused.
 """
 
@@ -16,6 +18,7 @@ import shlex
 from station.commands.common import (
     Parser,
     UsageError,
+    add_config,
     add_ray,
     add_seed,
     add_workers,
@@ -58,6 +61,7 @@ def parser(prog: str = PROG) -> Parser:
     p.add_argument("--randomise", action="append", default=[], metavar="NAME=VALUE",
                    help="change one setting of the look (repeatable; a range as LOW,HIGH), e.g. "
                         "shadow_prob=0 or fill_fraction=0.3,0.6; the dataset's card records them")
+    add_config(p)
     p.add_argument("--export", choices=FORMATS, action="append", default=[],
                    help="also write DIR/export_FORMAT in this layout (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -101,6 +105,20 @@ def chosen_look(name: str, settings: list[str]):
         raise UsageError(f"--randomise {e}") from None
 
 
+def labelled_gripper(config_path: str | None, package_path: list) -> dict | None:
+    """The GripperGeometry fields of ``--config``'s hand (None without ``--config``: ours)."""
+    if config_path is None:
+        if package_path:
+            raise UsageError("--package-path: only with --config (the scenario that names the package)")
+        return None
+    from dataclasses import asdict
+
+    from station.commands.common import load_station_config
+    from station.sim.gripper_model import hand_grasp_frame
+
+    return asdict(hand_grasp_frame(load_station_config(config_path, package_path))[2])
+
+
 def main(argv: list[str]) -> int:
     argv = list(argv)
     a = parser().parse_args(argv)
@@ -111,11 +129,12 @@ def main(argv: list[str]) -> int:
         from station.data.spec import GenConfig
 
         look = chosen_look(a.look, a.randomise)
+        gripper = labelled_gripper(a.config, a.package_path)
         out = output_dir(a.out)
         no_duplicates("--export", a.export, "format")
         ray = ray_address(a.ray)
         cfg = GenConfig(out=a.out, scenes=a.scenes, seed=a.seed, views=a.views,
-                        objects=a.objects, random_pool=a.random_pool, look=look,
+                        objects=a.objects, random_pool=a.random_pool, look=look, gripper=gripper,
                         command=f"{PROG} " + " ".join(shlex.quote(x) for x in _recorded(argv)))
         try:
             check_resume(cfg)

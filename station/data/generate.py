@@ -214,7 +214,7 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
             rgb, depth = closeups.camera_images(look, cap, label, view.table_rgba, aimed, intr,
                                                 view.X_WC, rng)
         tc = time.perf_counter()
-        proj = project_labels(labels3d, intr, view.X_WC)
+        proj = project_labels(labels3d, intr, view.X_WC, cfg.gripper_geometry())
         iid = ids[v]
         meta = _sample_meta(iid, s, v, is_test, intr, view, config, on_table, proj, scene.report)
         td = time.perf_counter()
@@ -238,7 +238,8 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
 
 def scene_labels(cfg: GenConfig, s: int, on_table) -> SceneLabels:
     """The 3-D labels of settled scene ``s`` (its objects on the table); seeded by (seed, s)."""
-    return label_objects_3d(on_table, rng=np.random.default_rng([cfg.seed, s, 2]), table_z=0.0)
+    return label_objects_3d(on_table, cfg.gripper_geometry(), rng=np.random.default_rng([cfg.seed, s, 2]),
+                            table_z=0.0)
 
 
 def label_fields(proj: SceneLabels) -> dict:

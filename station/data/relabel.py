@@ -49,7 +49,7 @@ def relabel_scene(cfg: GenConfig, s: int) -> int:
     labels3d = scene_labels(cfg, s, on_table)
     for iid, meta in zip(ids, metas):
         proj = project_labels(labels3d, CameraIntrinsics.from_dict(meta["intrinsics"]),
-                              np.asarray(meta["X_WC"], dtype=float))
+                              np.asarray(meta["X_WC"], dtype=float), cfg.gripper_geometry())
         meta.update(label_fields(proj))
         files.write_sample_json(root / "images" / f"{iid}.json", meta)
     return s

@@ -58,18 +58,32 @@ class GenConfig:
     cache_dir: str = ".cache/objects"
     command: str = ""
     look: Look | None = None          # None: the station's views (station.data.look)
+    # the hand the labels are made for (GripperGeometry's fields, from a scenario's hand:
+    # `dataset --config`); None: ours, models/wsg50.sdf
+    gripper: dict | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.look, dict):
             self.look = Look.from_dict(self.look)
 
+    def gripper_geometry(self):
+        """The labeller's ``GripperGeometry``."""
+        from planning.gripper import WSG50, GripperGeometry
+
+        if self.gripper is None:
+            return WSG50
+        g = dict(self.gripper)
+        g["palm_size_m"] = tuple(g["palm_size_m"])
+        return GripperGeometry(**g)
+
     def to_dict(self) -> dict:
-        """The settings as plain JSON; ``look`` only when there is one (a dataset made without one
-        records exactly what earlier code did)."""
+        """The settings as plain JSON; ``look`` and ``gripper`` only when set (a dataset made
+        without them records exactly what earlier code did)."""
         d = asdict(self)
-        if self.look is None:
-            del d["look"]
-        else:
+        for key in ("look", "gripper"):
+            if d[key] is None:
+                del d[key]
+        if self.look is not None:
             d["look"] = self.look.to_dict()
         return d
 
