@@ -1,11 +1,13 @@
-"""A tilted approach for a grasp too near the arm's base to be reached from straight above.
+"""A tilted approach for a grasp too near the arm's base, or too far from it, to be reached from
+straight above.
 
 Top-down poses end about 0.39 m from an iiwa's base at table height (our arm and gripper): an
 object pushed nearer than that (a scanned drill at 0.31 m, a tennis ball) had no reachable grasp,
 and clearing stopped with it on the table. Tilting the approach axis ``z_G`` towards the base, by
 turning the pose about the horizontal axis across the base's radial direction, moves the wrist
 outwards by about ``sin(tilt)`` x the grasp frame's distance to the flange, and 20-25 degrees
-reach 0.28-0.30 m.
+reach 0.28-0.30 m. A negative tilt leans it away from the base and brings the wrist inwards, for
+an object at the far edge (a tennis ball that rolled to 0.83 m).
 
 The closing axis must be roughly across the radial direction (``MAX_RADIAL_CLOSING``): then both
 fingers stay at one height; a radial closing axis would put one finger tip lower by half the
@@ -35,8 +37,8 @@ def _rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
 def tilt_towards_base(grasp_pose: GraspPose, p_WBase, tilt_rad: float, gripper: GripperGeometry,
                       tip_clearance_m: float) -> GraspPose:
     """``grasp_pose`` (top-down) with its approach axis tilted ``tilt_rad`` towards the arm's
-    base, raised so that the finger tips clear the table; raises BackprojectionError when its
-    closing axis is too near the radial direction to tilt."""
+    base (away from it when negative), raised so that the finger tips clear the table; raises
+    BackprojectionError when its closing axis is too near the radial direction to tilt."""
     X = np.asarray(grasp_pose.X_WG, float)
     p = X[:3, 3]
     radial = np.array([p[0] - p_WBase[0], p[1] - p_WBase[1], 0.0])
@@ -47,9 +49,9 @@ def tilt_towards_base(grasp_pose: GraspPose, p_WBase, tilt_rad: float, gripper: 
     if abs(float(X[:3, 0] @ radial)) > MAX_RADIAL_CLOSING:
         raise BackprojectionError("the closing axis points at the arm's base: a tilt would lower one finger")
     across = np.cross([0.0, 0.0, 1.0], radial)
-    R = _rotation_about(across, tilt_rad) @ X[:3, :3]
-    if R[:3, 2] @ radial > 0:                      # z_G must lean towards the base
-        R = _rotation_about(across, -tilt_rad) @ X[:3, :3]
+    R = _rotation_about(across, abs(tilt_rad)) @ X[:3, :3]
+    if (R[:3, 2] @ radial > 0) == (tilt_rad > 0):  # z_G leans towards the base for tilt > 0
+        R = _rotation_about(across, -abs(tilt_rad)) @ X[:3, :3]
     h = 0.5 * grasp_pose.opening_m
     xs = (h, h + gripper.finger_thickness_m, -h, -h - gripper.finger_thickness_m)
     ys = (0.5 * gripper.finger_width_m, -0.5 * gripper.finger_width_m)

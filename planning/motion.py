@@ -112,9 +112,10 @@ class MotionParams:
     ik_position_tol_m: float = 0.001
     ik_rotation_tol_rad: float = math.radians(1.0)
     check_lift: bool = True
-    # when no candidate is reachable from straight above (near the base), tilt the approach this
-    # much towards the base, in turn (planning/approach_tilt.py; () = off)
-    reach_tilts_rad: tuple[float, ...] = (math.radians(20.0), math.radians(30.0))
+    # when no candidate is reachable from straight above, tilt the approach this much towards the
+    # base (> 0: an object near it) or away from it (< 0: at the far edge), in turn
+    # (planning/approach_tilt.py; () = off)
+    reach_tilts_rad: tuple[float, ...] = tuple(math.radians(d) for d in (20.0, 30.0, -20.0, -30.0))
     grip_width_m: float = -0.04          # width command when closed, below zero: the WSG controller
                                          # grips with 200 N/m x (width - command) up to the force limit,
                                          # so a 0 command gave ~2 N on the bowl wall (fingers stalled at

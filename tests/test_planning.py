@@ -286,6 +286,8 @@ def test_a_tilted_approach_leans_towards_the_base_and_keeps_the_tips_off_the_tab
     corners = [R @ [x, y, WSG50.tip_depth_m] + p for x in (h, -h) for y in (0.011, -0.011)]
     assert min(c[2] for c in corners) >= 0.003 - 1e-9
     assert p[2] > gp.X_WG[2, 3]                             # raised for the finger width's corner
+    away = tilt_towards_base(gp, np.zeros(3), -math.radians(25), WSG50, 0.003)
+    assert away.X_WG[0, 2] > 0 and math.degrees(math.acos(-away.X_WG[2, 2])) == pytest.approx(25.0)
     with pytest.raises(BackprojectionError, match="points at the arm's base"):
         tilt_towards_base(_top_down(0.31, 0.0, 0.02, yaw=0.0), np.zeros(3), math.radians(25), WSG50, 0.003)
 
