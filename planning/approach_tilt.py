@@ -48,10 +48,8 @@ def tilt_towards_base(grasp_pose: GraspPose, p_WBase, tilt_rad: float, gripper: 
     radial /= n
     if abs(float(X[:3, 0] @ radial)) > MAX_RADIAL_CLOSING:
         raise BackprojectionError("the closing axis points at the arm's base: a tilt would lower one finger")
-    across = np.cross([0.0, 0.0, 1.0], radial)
-    R = _rotation_about(across, abs(tilt_rad)) @ X[:3, :3]
-    if (R[:3, 2] @ radial > 0) == (tilt_rad > 0):  # z_G leans towards the base for tilt > 0
-        R = _rotation_about(across, -abs(tilt_rad)) @ X[:3, :3]
+    # about z_W x radial, a positive turn takes z_G = -z_W to -cos(t) z_W - sin(t) radial
+    R = _rotation_about(np.cross([0.0, 0.0, 1.0], radial), tilt_rad) @ X[:3, :3]
     h = 0.5 * grasp_pose.opening_m
     xs = (h, h + gripper.finger_thickness_m, -h, -h - gripper.finger_thickness_m)
     ys = (0.5 * gripper.finger_width_m, -0.5 * gripper.finger_width_m)

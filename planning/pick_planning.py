@@ -2,14 +2,16 @@
 
 The one place where image grasps become a motion: the open-loop trial executor and the closed-loop
 pick state machine both call ``plan_pick``. Candidates are back-projected lazily (only as far down
-the list as the planner has to go) and the first one the arm can reach is planned. When none can be
-reached from straight above (an object near the arm's base), the candidates are tried again with
-the approach tilted towards the base (planning/approach_tilt.py), so that a reachable top-down
-grasp anywhere in the list still comes first.
+the list as the planner has to go, each once) and the first one the arm can reach is planned. When
+none can be reached from straight above (an object near the arm's base or at the far edge), the
+candidates are tried again with the approach tilted towards the base, then away from it
+(planning/approach_tilt.py), so that a reachable top-down grasp anywhere in the list still comes
+first.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -57,20 +59,21 @@ def plan_pick(candidates: list[Grasp], depth_m: np.ndarray, intrinsics: CameraIn
     ordered = list(candidates) if policy is None else order_candidates(
         candidates, policy, depth_m=depth_m, intrinsics=intrinsics, X_WC=X_WC, table_z=table_z)
 
-    def lazy(g: Grasp):
-        return lambda: backproject_grasp(g, depth_m, intrinsics, X_WC, table_z, planner.gripper,
-                                         params=params)
+    @functools.cache              # the tilted passes reuse the top-down pass's back-projections
+    def pose(i: int):
+        return backproject_grasp(ordered[i], depth_m, intrinsics, X_WC, table_z, planner.gripper,
+                                 params=params)
 
-    def lazy_tilted(g: Grasp, tilt_rad: float):
-        return lambda: tilt_towards_base(lazy(g)(), planner.arm.p_WBase, tilt_rad, planner.gripper,
+    def tilted(i: int, tilt_rad: float):
+        return lambda: tilt_towards_base(pose(i), planner.arm.p_WBase, tilt_rad, planner.gripper,
                                          params.tip_clearance_m)
 
     q0 = np.asarray(q_start, float)
-    plan, index, attempts = plan_first_reachable(planner, [(g, lazy(g)) for g in ordered], q0,
-                                                 max_attempts)
+    plan, index, attempts = plan_first_reachable(
+        planner, [(g, functools.partial(pose, i)) for i, g in enumerate(ordered)], q0, max_attempts)
     for tilt_rad in planner.params.reach_tilts_rad if plan is None else ():
-        plan, index, more = plan_first_reachable(planner, [(g, lazy_tilted(g, tilt_rad)) for g in ordered],
-                                                 q0, max_attempts)
+        plan, index, more = plan_first_reachable(
+            planner, [(g, tilted(i, tilt_rad)) for i, g in enumerate(ordered)], q0, max_attempts)
         attempts += more
         if plan is not None:
             break

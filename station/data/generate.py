@@ -166,6 +166,7 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
     t2 = time.perf_counter()
     tm["settle"] = t2 - t1
     labels3d = scene_labels(cfg, s, on_table)
+    gripper = cfg.gripper_geometry()
     tm["label"] = time.perf_counter() - t2
     stats["objects"] = len(on_table)
     stats["grasps_3d"] = [(o.name, len(o.grasps)) for o in labels3d.objects]
@@ -214,7 +215,7 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
             rgb, depth = closeups.camera_images(look, cap, label, view.table_rgba, aimed, intr,
                                                 view.X_WC, rng)
         tc = time.perf_counter()
-        proj = project_labels(labels3d, intr, view.X_WC, cfg.gripper_geometry())
+        proj = project_labels(labels3d, intr, view.X_WC, gripper)
         iid = ids[v]
         meta = _sample_meta(iid, s, v, is_test, intr, view, config, on_table, proj, scene.report)
         td = time.perf_counter()
