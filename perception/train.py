@@ -433,6 +433,32 @@ class PeriodicCheckpoint:
             self.last = time.time()
 
 
+class StopAtStepEnd:
+    """Ctrl-C during training ends the current step first, so ``last.pt`` can be written at a step
+    boundary (what a periodic checkpoint holds: ``--resume`` continues exactly). A second Ctrl-C
+    stops at once. Only in the main thread (signals cannot be caught elsewhere)."""
+
+    def __init__(self):
+        self.requested, self._previous = False, None
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> "StopAtStepEnd":
+        import signal
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            import signal
+            signal.signal(signal.SIGINT, self._previous)
+
+
 def plot_training_log(log_csv: Path, path: Path, title: str) -> None:
     """``log.csv`` as a PNG: every loss column and the learning rate against the step, and the
     validation curve (``val.csv`` beside it, when the run wrote one)."""
@@ -617,20 +643,30 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
     model.train()
     done = sched.finished(step, elapsed0)
     validate()
-    while not done:
-        epoch, offset = divmod(step, data.steps_per_epoch)
-        for images, targets in epoch_loader(data, opts, epoch, offset):
-            lr = sched.lr(step, clock.elapsed())
-            losses, loss = train_step(model, opt, images, targets, lr, device, step, loss_weights)
-            step += 1
-            log.add(losses, loss, images.shape[0])
-            if step % opts.log_every == 0:
-                log.write(step, data.steps_per_epoch, lr, clock, sched)
-            periodic.maybe_save()
-            if sched.finished(step, clock.elapsed()):
-                done = True
-                break
-            validate()
+    with StopAtStepEnd() as stop:
+        try:
+            while not done and not stop.requested:
+                epoch, offset = divmod(step, data.steps_per_epoch)
+                for images, targets in epoch_loader(data, opts, epoch, offset):
+                    lr = sched.lr(step, clock.elapsed())
+                    losses, loss = train_step(model, opt, images, targets, lr, device, step, loss_weights)
+                    step += 1
+                    log.add(losses, loss, images.shape[0])
+                    if step % opts.log_every == 0:
+                        log.write(step, data.steps_per_epoch, lr, clock, sched)
+                    periodic.maybe_save()
+                    if sched.finished(step, clock.elapsed()) or stop.requested:
+                        done = True
+                        break
+                    validate()
+        except Exception:
+            if not stop.requested:    # a data-loader worker hit by the same Ctrl-C dies with an error
+                raise
+        if stop.requested:
+            save()
+            log.close()
+            print(f"interrupted at step {step}: {ckpt_path} written; --resume continues from it", flush=True)
+            raise KeyboardInterrupt
     validate(final=True)
     save(final=True)
     wall = clock.elapsed()

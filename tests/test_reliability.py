@@ -35,11 +35,13 @@ def _cli(args, cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=timeout)
 
 
-def _kill_when(args, cwd: Path, ready, done, rng: random.Random, timeout: float = 120) -> None:
+def _kill_when(args, cwd: Path, ready, done, rng: random.Random, timeout: float = 120,
+               sig: int = signal.SIGKILL) -> str:
     """Start the command, wait until ``ready()`` (it wrote something), wait a random moment more,
-    SIGKILL it; fails if it finished (``done()``) first."""
+    send ``sig`` (SIGKILL, or SIGINT: Ctrl-C, exit status 130); fails if it finished (``done()``)
+    first. Its stdout."""
     p = subprocess.Popen([sys.executable, "-m", "station.cli", *args], cwd=cwd, env=_env(),
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t_end = time.monotonic() + timeout
     try:
         while not ready():
@@ -48,14 +50,14 @@ def _kill_when(args, cwd: Path, ready, done, rng: random.Random, timeout: float 
             time.sleep(0.02)
         time.sleep(rng.uniform(0.0, 0.4))
         assert not done(), "it finished before the kill"
-        os.kill(p.pid, signal.SIGKILL)
-        p.wait(30)
-        assert p.returncode == -signal.SIGKILL
+        os.kill(p.pid, sig)
+        out, _ = p.communicate(timeout=60)
+        assert p.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 130)
+        return out
     finally:
         if p.poll() is None:
             p.kill()
             p.wait()
-        p.stderr.close()
 
 
 def _tree(root: Path) -> dict[str, bytes]:
@@ -98,9 +100,9 @@ def _log_rows(run: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def test_train_killed_and_resumed_goes_on_where_it_was(tmp_path):
-    import torch
-
+def _train_whole(tmp_path: Path) -> tuple[list, list, Path, Path]:
+    """A toy run trained without interruption: (its command, its log rows, its folder, the folder
+    for the interrupted run)."""
     from perception.datasets.toy import write_toy_dataset
 
     toy = write_toy_dataset(tmp_path / "toy", n_images=10, seed=3)
@@ -111,16 +113,39 @@ def test_train_killed_and_resumed_goes_on_where_it_was(tmp_path):
     r = _cli(common + ["--out", str(whole)], tmp_path)
     assert r.returncode == 0, r.stderr
     ref = _log_rows(whole)
-    n = len(ref)
-    assert n >= 8
+    assert len(ref) >= 8
+    return common, ref, whole, cut
 
+
+def _logged_steps(cut: Path) -> int:
+    return len((cut / "log.csv").read_text().splitlines()) - 1 if (cut / "log.csv").is_file() else 0
+
+
+def test_train_killed_and_resumed_goes_on_where_it_was(tmp_path):
+    common, ref, whole, cut = _train_whole(tmp_path)
     # a checkpoint after every step (--ckpt-minutes 0); killed once a few steps are logged
-    def ready():
-        return (cut / "last.pt").is_file() and (cut / "log.csv").is_file() and \
-            len((cut / "log.csv").read_text().splitlines()) - 1 >= n // 3
-
-    _kill_when(common + ["--out", str(cut), "--ckpt-minutes", "0"], tmp_path, ready,
+    _kill_when(common + ["--out", str(cut), "--ckpt-minutes", "0"], tmp_path,
+               lambda: (cut / "last.pt").is_file() and _logged_steps(cut) >= len(ref) // 3,
                lambda: (cut / "model.pt").is_file(), random.Random(7))
+    _resumed_run_matches(cut, common, ref, whole, tmp_path)
+
+
+def test_train_interrupted_with_ctrl_c_saves_and_resumes_where_it_was(tmp_path):
+    """No periodic checkpoint is due (the default --ckpt-minutes 5): Ctrl-C itself writes last.pt,
+    at the end of the step it interrupted."""
+    common, ref, whole, cut = _train_whole(tmp_path)
+    out = _kill_when(common + ["--out", str(cut)], tmp_path, lambda: _logged_steps(cut) >= 3,
+                     lambda: (cut / "model.pt").is_file(), random.Random(3), sig=signal.SIGINT)
+    assert "written; --resume continues from it" in out
+    assert not (cut / "model.pt").exists()
+    _resumed_run_matches(cut, common, ref, whole, tmp_path)
+
+
+def _resumed_run_matches(cut: Path, common: list, ref: list, whole: Path, tmp_path: Path) -> None:
+    """Resume ``cut``: its log and final weights are the uninterrupted run's (``whole``)."""
+    import torch
+
+    n = len(ref)
     at_kill = torch.load(cut / "last.pt", weights_only=True)["step"]
     assert 0 < at_kill < n
     r = _cli(common + ["--out", str(cut), "--ckpt-minutes", "0", "--resume"], tmp_path)

@@ -107,3 +107,17 @@ def test_package_path_flag_is_checked(tmp_path, capsys):
     assert "NAME=DIR" in capsys.readouterr().err
     assert cli(["scene", "--package-path", f"x={tmp_path / 'none'}", "--out", str(tmp_path / "o")]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_the_scenario_names_the_detector_weights_and_weights_overrides_it(tmp_path, capsys):
+    from station.commands.pick import sources_weights
+
+    assert sources_weights(["detector", "oracle"], None) == {"detector": {"weights": None}}
+    assert sources_weights(["detector"], None, "cornell_rgb") == {"detector": {"weights": "cornell_rgb"}}
+    assert sources_weights(["detector"], "default", "cornell_rgb") == {"detector": {"weights": None}}
+    p = tmp_path / "cell.yaml"
+    p.write_text("detector_weights: runs/none/model.pt\n")
+    assert cli(["pick", "--config", str(p), "--trials", "1", "--json", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "runs/none/model.pt" in err, err
+    assert not (tmp_path / "r.json").exists()

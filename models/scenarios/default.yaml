@@ -143,4 +143,7 @@ hardware:
   workspace_min_m: [0.15, -0.45, 0.0]
   workspace_max_m: [0.85, 0.45, 0.8]
 detector_camera: camera
+# the detector source's checkpoint: a shipped name (models/detector/NAME.pt) or a path; --weights
+# overrides it
+detector_weights: default
 

@@ -500,8 +500,9 @@ def check_meshes(objects, scale: float | None = None) -> None:
 def detector_weights(weights: str | None) -> str | None:
     """Check ``--weights`` (or that the shipped weights exist) before anything is built."""
     from perception.detector import DEFAULT_WEIGHTS
+    from perception.weights import DEFAULT
 
-    if weights is None:
+    if weights is None or weights == DEFAULT:
         if not DEFAULT_WEIGHTS.is_file():
             raise UsageError(f"{DEFAULT_WEIGHTS}: the shipped detector weights are missing; train "
                              "them ('grasp-station train'), pass --weights, or use another --source")

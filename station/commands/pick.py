@@ -90,7 +90,7 @@ def _run(args) -> int:
         common.output_file(args.record)
     config = common.load_station_config(args.config, args.package_path)
     objects = common.config_objects(args.objects, config, args.config)
-    options = sources_weights(sources, args.weights)
+    options = sources_weights(sources, args.weights, config.detector_weights)
     ray = common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))
     common.check_meshes(objects, config.scene.object_scale)
     from station.trials.report import (
@@ -148,9 +148,10 @@ def _run(args) -> int:
     return 0
 
 
-def sources_weights(sources: list[str], weights: str | None) -> dict[str, dict]:
+def sources_weights(sources: list[str], weights: str | None, scenario_weights: str = "default") -> dict[str, dict]:
     """Check every source's weights before anything is built; ``--weights`` goes to the
-    detector, or to the one peer source when it is the only source that loads weights."""
+    detector, or to the one peer source when it is the only source that loads weights. The
+    detector's default is the scenario's ``detector_weights``."""
     loaders = [s for s in sources if s == "detector" or s in PEER_SOURCES]
     if weights is not None and not loaders:
         raise common.UsageError(f"--weights: none of the sources {', '.join(sources)} loads weights")
@@ -162,7 +163,7 @@ def sources_weights(sources: list[str], weights: str | None) -> dict[str, dict]:
     for name in loaders:
         mine = weights if name == target else None
         if name == "detector":
-            out[name] = {"weights": common.detector_weights(mine)}
+            out[name] = {"weights": common.detector_weights(mine or scenario_weights)}
         else:
             check_peer_weights(name, mine)
             out[name] = {"weights": mine}

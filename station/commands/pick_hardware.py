@@ -51,6 +51,7 @@ def run(args, prog: str) -> int:
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.lcm import LcmInterfaceSystem
 
+    from station.commands.pick import sources_weights
     from station.loop.hardware import HardwarePickLoop, Outcome
     from station.loop.sources import make_source
     from station.sim.realsense import RealSenseCamera, RealSenseNoFrames
@@ -61,6 +62,7 @@ def run(args, prog: str) -> int:
     if args.policy == "both":
         raise common.UsageError("--hardware: one --policy (top1 or center)")
     config = common.load_station_config(args.hardware, args.package_path)
+    options = sources_weights([args.source], args.weights, config.detector_weights).get(args.source, {})
     url = _bus_url(config)
     camera = None
     try:
@@ -69,7 +71,7 @@ def run(args, prog: str) -> int:
         builder = DiagramBuilder()
         lcm = DrakeLcm(url)
         builder.AddSystem(LcmInterfaceSystem(lcm))
-        source = make_source(args.source, **({"weights": args.weights} if args.weights else {}))
+        source = make_source(args.source, **options)
         loop = HardwarePickLoop(config, source, lcm, policy=args.policy, dry_run=args.dry_run,
                                 builder=builder, images=camera)
         simulator = Simulator(builder.Build())

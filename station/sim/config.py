@@ -6,7 +6,8 @@ URLs; our models are ``package://grasp_station/...``), ``model_drivers`` (``Iiwa
 ``SchunkWsgDriver``), ``cameras`` (``CameraConfig``), ``lcm_buses``, ``plant_config``,
 ``visualization``; then ours: ``scene`` (what lies on the table), ``robot`` (home pose, gripper
 opening and force), ``package_paths`` (local package folders), ``hardware`` (the safety limits of
-hardware mode) and ``detector_camera``. ``yaml_load_typed`` reads any subset over the defaults
+hardware mode), ``detector_camera`` and ``detector_weights`` (the checkpoint the detector source
+loads unless ``--weights`` names another: a hand other than ours has its own). ``yaml_load_typed`` reads any subset over the defaults
 (a map such as ``cameras`` merges key by key; a list such as ``directives`` is replaced)::
 
     scene: {objects: [random], count: 3, seed: 7}
@@ -52,7 +53,7 @@ TABLE_Z = 0.0
 # Compliant objects' modulus (Pa) when contact is hydroelastic (objects and test boxes alike).
 OBJECT_HYDROELASTIC_MODULUS_PA = 2e6
 SECTIONS = ("directives, model_drivers, cameras, lcm_buses, plant_config, visualization, scene, "
-            "robot, package_paths, hardware, detector_camera")
+            "robot, package_paths, hardware, detector_camera, detector_weights")
 
 
 @dataclass
@@ -114,6 +115,7 @@ class StationConfig:
     package_paths: Mapping[str, str] = field(default_factory=dict)
     hardware: HardwareConfig = field(default_factory=HardwareConfig)
     detector_camera: str = "camera"            # the camera whose images the detector reads
+    detector_weights: str = "default"          # a shipped name (perception/weights.py) or a path
 
     def __post_init__(self) -> None:
         self.check()

@@ -168,6 +168,8 @@ def check_config(config) -> None:
     if config.detector_camera not in config.cameras:
         raise ValueError(f"detector_camera: {config.detector_camera!r} is not one of cameras "
                          f"({', '.join(config.cameras)})")
+    if not isinstance(config.detector_weights, str) or not config.detector_weights.strip():
+        raise ValueError("detector_weights: expected a shipped name (e.g. default) or a checkpoint path")
     if config.plant_config.time_step <= 0:
         raise ValueError("plant_config.time_step: expected > 0 (the station is a discrete plant)")
     if not isinstance(s.objects, list) or not s.objects or not all(isinstance(o, str) and o
