@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from station.objects.meshes import circle_xy, convex_hull_of, finish_spec, union_of
+from station.objects.meshes import box_between, circle_xy, convex_hull_of, finish_spec, union_of
 from station.objects.spec import ObjectSpec
 
 MAX_EXTENT_M = 0.23          # longest side: the workspace square is 0.32 m
@@ -38,6 +38,7 @@ class Built:
     stable_margin: float = 0.002      # the centre of mass this far inside the support polygon
     mass_extra_kg: float = 0.0        # mass not in the mesh (lenses), added to density * volume
     rim_graspable: bool = False       # a thin wall or rim to close on, whatever the overall size
+    grasp_max_m: float = GRASP_MAX_M  # some dimension at most this (real_scale: nearer the opening)
 
 
 def category_rng(category: str, index: int, seed: int) -> np.random.Generator:
@@ -97,9 +98,10 @@ def cylinder_y(r, y0, y1, x=0.0, z=0.0, n=16):
     return convex_hull_of([[x + a, y, z + b] for y in (y0, y1) for a, b in xz])
 
 
-def superellipse(a, b, p, n):
-    """``n`` points of |x/a|^p + |y/b|^p = 1 (p = 2 an ellipse, larger: a rounded rectangle)."""
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+def superellipse(a, b, p, n, phase=0.0):
+    """``n`` points of |x/a|^p + |y/b|^p = 1 (p = 2 an ellipse, larger: a rounded rectangle), the
+    first at angle ``phase``."""
+    t = phase + np.linspace(0, 2 * np.pi, n, endpoint=False)
     c, s = np.cos(t), np.sin(t)
     return np.stack([a * np.sign(c) * np.abs(c) ** (2 / p), b * np.sign(s) * np.abs(s) ** (2 / p)],
                     axis=1)
@@ -130,6 +132,33 @@ def parts_volume(parts) -> float:
     return float(sum(abs(p.volume) for p in parts))
 
 
+def chamfered_box(L, W, z0, z1, ch):
+    """Box [-L/2, L/2] x [-W/2, W/2] x [z0, z1] with its edges chamfered by ``ch``."""
+    if ch <= 0:
+        return box_between([-L / 2, -W / 2, z0], [L / 2, W / 2, z1])
+    e = np.array([L / 2, W / 2, (z1 - z0) / 2])
+    zc = (z0 + z1) / 2
+    pts = []
+    for ax in range(3):
+        k = e.copy()
+        k[[i for i in range(3) if i != ax]] -= ch
+        pts += [[sx * k[0], sy * k[1], zc + sz * k[2]]
+                for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    return convex_hull_of(pts)
+
+
+def can_bands(r, H, bead, rim_h, ribs):
+    """A food can's bands (z0, z1, radius) from the bottom: rim, body (``ribs`` beads between), rim;
+    the rims ``bead`` over the body radius ``r``."""
+    bands = [(0.0, rim_h, r + bead)]
+    z = rim_h
+    for k in range(ribs):
+        zr = rim_h + (H - 2 * rim_h) * (k + 1) / (ribs + 1)
+        bands += [(z, zr - 0.001, r), (zr - 0.001, zr + 0.001, r + 0.0007)]   # 2 mm rib, 0.7 mm out
+        z = zr + 0.001
+    return bands + [(z, H - rim_h, r), (H - rim_h, H, r + bead)]
+
+
 # ---------------------------------------------------------------------------------------------
 def support_contains_com(spec: ObjectSpec, margin: float = 0.002, tol: float = 1e-3) -> bool:
     """Whether the centre of mass (O) projects at least ``margin`` inside the convex polygon of the
@@ -148,7 +177,8 @@ def support_contains_com(spec: ObjectSpec, margin: float = 0.002, tol: float = 1
 
 
 def problems(spec: ObjectSpec, mass_range, stable_check: bool = True,
-             stable_margin: float = 0.002, rim_graspable: bool = False) -> list[str]:
+             stable_margin: float = 0.002, rim_graspable: bool = False,
+             grasp_max_m: float = GRASP_MAX_M) -> list[str]:
     """Why ``spec`` is not a valid table object (empty: valid)."""
     out = []
     v = spec.visual_mesh
@@ -161,7 +191,7 @@ def problems(spec: ObjectSpec, mass_range, stable_check: bool = True,
     ext = spec.extents
     if ext.max() > MAX_EXTENT_M or float(np.hypot(ext[0], ext[1])) > MAX_FOOTPRINT_DIAG_M:
         out.append(f"too large {np.round(ext, 3)}")
-    if ext.min() > GRASP_MAX_M and min(ext[0], ext[1]) > GRASP_MAX_M and not rim_graspable:
+    if ext.min() > grasp_max_m and min(ext[0], ext[1]) > grasp_max_m and not rim_graspable:
         out.append(f"nothing graspable {np.round(ext, 3)}")
     lo, hi = mass_range
     if not lo <= spec.mass_kg <= hi:
@@ -213,7 +243,8 @@ def build_instance(category: str, index: int, seed: int, object_id: int,
                  f"attempts={attempt + 1}") + tuple(f"{k}={v}" for k, v in params.items())
         spec = finish_spec(name, object_id, b.parts, mass, b.rgba, f"category/{category}",
                            notes=notes, visual=vis, split=b.split)
-        why = problems(spec, mass_range, b.stable_check, b.stable_margin, b.rim_graspable)
+        why = problems(spec, mass_range, b.stable_check, b.stable_margin, b.rim_graspable,
+                       b.grasp_max_m)
         if why:
             continue
         gen = {"generator": f"category/{category}", "category": category, "index": int(index),

@@ -6,6 +6,7 @@ import numpy as np
 from station.objects.categories.common import (
     Built,
     band_pieces,
+    chamfered_box,
     cylinder_y,
     flat_phase,
     hsv_rgba,
@@ -161,7 +162,7 @@ def box(rng) -> Built:
     ch = 0.0 if rng.random() < 0.4 else rng.uniform(0.001, min(0.004, min(W, H) / 4))
     lid = rng.random() < 0.3
     lh = rng.uniform(0.3, 0.5) * H if lid else 0.0
-    parts = [_chamfered_box(L, W, 0.0, H - lh, ch)]
+    parts = [chamfered_box(L, W, 0.0, H - lh, ch)]
     if lid:                                      # a lid over the top, a little wider
         o = rng.uniform(0.001, 0.002)
         parts.append(box_between([-L / 2 - o, -W / 2 - o, H - lh], [L / 2 + o, W / 2 + o, H]))
@@ -169,17 +170,3 @@ def box(rng) -> Built:
                   chamfer=ch, lid=lid)
     return Built(parts, params, density=rng.uniform(100.0, 700.0), rgba=hsv_rgba(rng))
 
-
-def _chamfered_box(L, W, z0, z1, ch):
-    """Box [-L/2, L/2] x [-W/2, W/2] x [z0, z1] with its edges chamfered by ``ch``."""
-    if ch <= 0:
-        return box_between([-L / 2, -W / 2, z0], [L / 2, W / 2, z1])
-    e = np.array([L / 2, W / 2, (z1 - z0) / 2])
-    zc = (z0 + z1) / 2
-    pts = []
-    for ax in range(3):
-        k = e.copy()
-        k[[i for i in range(3) if i != ax]] -= ch
-        pts += [[sx * k[0], sy * k[1], zc + sz * k[2]]
-                for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
-    return convex_hull_of(pts)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from station.objects.categories.common import Built, frustum_z, hsv_rgba, pick
+from station.objects.categories.common import Built, can_bands, frustum_z, hsv_rgba, pick
 from station.objects.meshes import (
     convex_hull_of,
     revolved_shell_pieces,
@@ -167,16 +167,8 @@ def can(rng) -> Built:
         H = rng.uniform(max(0.04, 0.9 * r), 0.12)
         bead, rim_h = rng.uniform(0.0006, 0.0014), rng.uniform(0.0015, 0.003)
         ribs = pick(rng, [0, 0, 2, 3, 4])
-        # a stack of bands, bottom to top: rim, body (with rib beads between), rim
-        bands = [(0.0, rim_h, r + bead)]
-        z = rim_h
-        for k in range(ribs):
-            zr = rim_h + (H - 2 * rim_h) * (k + 1) / (ribs + 1)
-            bands += [(z, zr - 0.001, r), (zr - 0.001, zr + 0.001, r + 0.0007)]
-            z = zr + 0.001
-        bands += [(z, H - rim_h, r), (H - rim_h, H, r + bead)]
         parts = [frustum_z(rad, rad, z0 - 1e-4 * (k > 0), z1, n)
-                 for k, (z0, z1, rad) in enumerate(bands)]
+                 for k, (z0, z1, rad) in enumerate(can_bands(r, H, bead, rim_h, ribs))]
         extra = dict(rim_bead=bead, rim_height=rim_h, ribs=ribs)
         full = rng.random() < 0.85
         density = rng.uniform(900.0, 1150.0) if full else rng.uniform(40.0, 100.0)
