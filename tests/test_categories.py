@@ -13,12 +13,14 @@ from station.objects.categories import (
     CATEGORIES,
     CATEGORY_ID_END,
     CATEGORY_MASS_RANGES,
+    CATEGORY_SETS,
     category_id,
     category_object,
     decode_category_id,
     is_category_id,
 )
-from station.objects.categories.common import support_contains_com
+from station.objects.categories.common import GRASP_MAX_M, support_contains_com
+from station.objects.categories.real_scale import REAL_GRASP_MAX_M
 from station.objects.spec import mesh_bytes
 
 INDICES = (0, 1, 2)
@@ -78,7 +80,8 @@ def test_category_instances_are_valid_objects(category):
         assert 20 < o.mass_kg / v.volume < 8500
         ext = o.extents
         assert 0.02 < ext.max() <= 0.23 and np.hypot(ext[0], ext[1]) <= 0.30
-        assert (ext.min() < 0.09 or min(ext[:2]) < 0.09
+        grasp = GRASP_MAX_M if category in CATEGORY_SETS[1] else REAL_GRASP_MAX_M
+        assert (ext.min() < grasp or min(ext[:2]) < grasp
                 or category in ("mug", "bowl", "tape_roll"))            # those: by the wall
         assert len(o.rgba) == 4 and all(0 <= c <= 1 for c in o.rgba)
         if category != "ball":
@@ -120,11 +123,13 @@ def test_object_spec_decodes_every_id_range():
            ["household", "user", "random", "category"]
 
 
-def test_default_dataset_has_no_household_nor_user_object():
-    cfg = dspec.GenConfig(out="unused")
+@pytest.mark.parametrize("category_set", dspec.CATEGORY_SET_IDS)
+def test_default_dataset_has_no_household_nor_user_object(category_set):
+    cfg = dspec.GenConfig(out="unused", category_set=category_set)
     assert cfg.objects == "categories" and cfg.max_objects == 10
+    classes = CATEGORY_SETS[category_set]
     hh, gen, test = dspec.object_universe(cfg)
-    assert hh == [] and len(gen) == len(set(gen)) == cfg.random_pool + cfg.category_pool * len(CATEGORIES)
+    assert hh == [] and len(gen) == len(set(gen)) == cfg.random_pool + cfg.category_pool * len(classes)
     assert all(i >= ospec.RANDOM_ID_BASE for i in gen)                  # no household, no user id
     for c, ids in dspec.category_ids(cfg).items():                      # each category split 1/5
         assert len([i for i in ids if i in test]) == round(cfg.category_pool * cfg.test_fraction)
@@ -141,7 +146,7 @@ def test_default_dataset_has_no_household_nor_user_object():
     assert max(counts) == 10 and min(counts) == 0 and 20 < n_test < 65
     kinds = {dspec.object_kind(i) for i in seen}
     assert kinds == {"category", "random"}
-    assert {decode_category_id(i)[0] for i in seen if is_category_id(i)} == set(CATEGORIES)
+    assert {decode_category_id(i)[0] for i in seen if is_category_id(i)} == set(classes)
     # the specs behind a default scene: category instances and random shapes only
     _, ids = next(p for p in (dspec.scene_plan(cfg, s, (hh, gen, test)) for s in range(50))
                   if len(p[1]) >= 6)
@@ -188,6 +193,10 @@ def test_one_instance_of_each_category_parses_and_rests_in_drake(tmp_path):
                                     Box(3, 3, 0.1), "table", CoulombFriction(0.8, 0.6))
     parser = Parser(plant)
     specs = [category_object(c, 0, seed=0) for c in CATEGORIES]
+    for c in ("large_box", "large_can", "large_bottle"):    # these rest two ways: the other too
+        first = specs[CATEGORIES.index(c)].generator["params"]["resting"]
+        specs.append(next(o for o in (category_object(c, i, seed=0) for i in range(1, 12))
+                          if o.generator["params"]["resting"] != first))
     insts = [add_object_to_plant(plant, parser, s, f"o{i}", cache_dir=tmp_path)
              for i, s in enumerate(specs)]
     plant.Finalize()

@@ -1,7 +1,8 @@
 """``grasp-station dataset``: generate (or resume) the synthetic multi-object, multi-grasp dataset.
 
     grasp-station dataset --scenes N --out DIR [--seed S] [--workers W] [--ray [ADDRESS]] [--views V]
-                          [--objects categories|household|random|mixed] [--export cornell|ivalab]
+                          [--objects categories|household|random|mixed] [--category-set 1|2]
+                          [--export cornell|ivalab]
                           [--look station|cornell [--randomise NAME=VALUE ...]]
                           [--config SCENARIO.yaml [--package-path NAME=DIR]]
 
@@ -36,7 +37,7 @@ PROG = "grasp-station dataset"
 def parser(prog: str = PROG) -> Parser:
     from station.data.export import FORMATS
     from station.data.look import LookName
-    from station.data.spec import OBJECT_KINDS
+    from station.data.spec import CATEGORY_SET_IDS, OBJECT_KINDS
 
     p = Parser(prog=prog, description="generate the synthetic multi-grasp dataset",
                epilog="also: grasp-station dataset export --help, grasp-station dataset validate --help")
@@ -49,9 +50,16 @@ def parser(prog: str = PROG) -> Parser:
                    help="rendered views per settled scene (default 24: a new camera pose, "
                         "colours and noise each; the scene is settled and labelled once)")
     p.add_argument("--objects", choices=OBJECT_KINDS, default="categories",
-                   help="categories (default: new instances of 16 everyday classes + random "
-                        "shapes, never the ten fixed household objects of the pick trials), "
-                        "household, random or mixed (household + random, the first generator's)")
+                   help="categories (default: new instances of the category classes, see "
+                        "--category-set, + random shapes, never the ten fixed household objects "
+                        "of the pick trials), household, random or mixed (household + random, the "
+                        "first generator's)")
+    p.add_argument("--category-set", type=int, choices=CATEGORY_SET_IDS, default=None,
+                   help="the classes of --objects categories: 2 (a new DIR's default) = 16 everyday "
+                        "classes + 5 at the YCB household objects' scale (large box: cracker, "
+                        "sugar, cereal; large can: soup, coffee; large bottle: mustard, bleach; "
+                        "drill; hammer); 1 = the 16 alone, what datasets made before the YCB-scale "
+                        "classes draw from. A resumed DIR keeps the set it was made with")
     p.add_argument("--random-pool", type=positive_int, default=1000,
                    help="random shapes to draw from (default 1000)")
     p.add_argument("--look", choices=[n.value for n in LookName], default=LookName.STATION.value,
@@ -125,16 +133,23 @@ def main(argv: list[str]) -> int:
 
     def body() -> int:
         from station.data.export import export
-        from station.data.generate import SettingsMismatchError, check_resume, generate
-        from station.data.spec import GenConfig
+        from station.data.generate import (
+            SettingsMismatchError,
+            check_resume,
+            generate,
+            recorded_category_set,
+        )
+        from station.data.spec import LATEST_CATEGORY_SET, GenConfig
 
         look = chosen_look(a.look, a.randomise)
         gripper = labelled_gripper(a.config, a.package_path)
         out = output_dir(a.out)
         no_duplicates("--export", a.export, "format")
         ray = ray_address(a.ray)
+        category_set = a.category_set or recorded_category_set(a.out) or LATEST_CATEGORY_SET
         cfg = GenConfig(out=a.out, scenes=a.scenes, seed=a.seed, views=a.views,
-                        objects=a.objects, random_pool=a.random_pool, look=look, gripper=gripper,
+                        objects=a.objects, random_pool=a.random_pool, category_set=category_set,
+                        look=look, gripper=gripper,
                         command=f"{PROG} " + " ".join(shlex.quote(x) for x in _recorded(argv)))
         try:
             check_resume(cfg)

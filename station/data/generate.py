@@ -317,6 +317,16 @@ def check_resume(cfg: GenConfig, engine: Engine | None = None) -> None:
                                     "use another --out or the same settings to resume")
 
 
+def recorded_category_set(out) -> int | None:
+    """The category set ``out``'s generator.json records (1 where it names none: a dataset made
+    before the sets), None where ``out`` holds no readable one (a new dataset)."""
+    p = Path(out) / "generator.json"
+    try:
+        return int(json.loads(p.read_text()).get("category_set", 1)) if p.is_file() else None
+    except (ValueError, TypeError, AttributeError):     # check_resume reports the bad file
+        return None
+
+
 def generate(cfg: GenConfig, workers: int = 1, progress: bool = True,
              ray_address: str | None = None, engine: Engine | None = None) -> dict:
     """Generate (or finish) the dataset; write the manifest and splits at the end."""

@@ -4,11 +4,11 @@ Everything about scene ``s`` derives from ``(seed, s)`` only, so the data do not
 worker count or on interruptions.
 
 Objects (``GenConfig.objects``): "categories" (the default) = seeded instances of the category
-generators (``station.objects.categories``: ``category_pool`` instances of each class) and the
-seeded random shapes (``random_pool``); the ten fixed household instances and user meshes are
-never in it, so the pick trials measure unseen instances. "household", "random" and "mixed" are
-the version-1 sets, unchanged (their scenes keep 0..5 objects). Every object is rebuilt from its
-id and the dataset seed alone (:func:`object_spec`); ``ObjectSpec.generator`` says what made it.
+generators (``station.objects.categories``: ``category_pool`` instances of each class of the
+config's ``category_set``) and the seeded random shapes (``random_pool``); the ten fixed household
+instances and user meshes are never in it, so the pick trials measure unseen instances.
+"household", "random" and "mixed" are the version-1 sets, unchanged (their scenes keep 0..5
+objects). Every object is rebuilt from its id and the dataset seed alone (:func:`object_spec`); ``ObjectSpec.generator`` says what made it.
 
 Splits: object-wise = 1/5 of the object ids of each group (household, random pool, and each
 category's instances) are test objects; each scene is a test scene with probability 1/5 and then
@@ -38,6 +38,11 @@ N_OBJECTS_P_CATEGORIES = (0.04, 0.06, 0.08, 0.1, 0.11, 0.12, 0.12, 0.11, 0.1, 0.
 HOUSEHOLD_ID_BASE, USER_ID_BASE, RANDOM_ID_BASE = 1, 100, 1000
 CATEGORY_ID_BASE, CATEGORY_ID_STRIDE = 40_000, 1000
 MAX_RANDOM_POOL = CATEGORY_ID_BASE - RANDOM_ID_BASE       # random ids stay below the category ids
+# The category sets (station.objects.categories.CATEGORY_SETS, repeated like the id ranges): 1 = the
+# first 16 classes, what a config without "category_set" was made with; 2 = + the YCB-scale
+# classes, what the command line gives a new dataset
+CATEGORY_SET_IDS = (1, 2)
+LATEST_CATEGORY_SET = 2
 
 
 @dataclass
@@ -52,6 +57,7 @@ class GenConfig:
     max_objects: int = 10             # categories: 0..10; household/random/mixed keep 0..5
     category_pool: int = 200          # categories: instances 0 .. pool - 1 of every category
     category_fraction: float = 0.75   # categories: chance that a slot takes a category instance
+    category_set: int = 1             # categories: the classes drawn (CATEGORY_SET_IDS)
     test_fraction: float = 0.2
     camera_jitter_m: float = 0.012
     camera_jitter_deg: float = 2.0
@@ -77,12 +83,14 @@ class GenConfig:
         return GripperGeometry(**g)
 
     def to_dict(self) -> dict:
-        """The settings as plain JSON; ``look`` and ``gripper`` only when set (a dataset made
-        without them records exactly what earlier code did)."""
+        """The settings as plain JSON; ``look`` and ``gripper`` only when set, ``category_set``
+        only when not 1 (a dataset made without them records exactly what earlier code did)."""
         d = asdict(self)
         for key in ("look", "gripper"):
             if d[key] is None:
                 del d[key]
+        if self.category_set == 1:
+            del d["category_set"]
         if self.look is not None:
             d["look"] = self.look.to_dict()
         return d
@@ -146,12 +154,14 @@ def object_kind(object_id: int) -> str:
 
 
 def category_ids(cfg: GenConfig) -> dict[str, list[int]]:
-    """The category instance ids of a "categories" dataset, by category ({} for other modes)."""
+    """The category instance ids of a "categories" dataset, by category of its set ({} for other
+    modes)."""
     if cfg.objects != "categories":
         return {}
-    from station.objects.categories import CATEGORIES, category_id
+    from station.objects.categories import CATEGORY_SETS, category_id
 
-    return {c: [category_id(c, i) for i in range(cfg.category_pool)] for c in CATEGORIES}
+    return {c: [category_id(c, i) for i in range(cfg.category_pool)]
+            for c in CATEGORY_SETS[cfg.category_set]}
 
 
 def _check(cfg: GenConfig) -> None:
@@ -161,6 +171,8 @@ def _check(cfg: GenConfig) -> None:
         raise ValueError(f"random_pool {cfg.random_pool}: at most {MAX_RANDOM_POOL}")
     if cfg.objects == "categories" and not 1 <= cfg.category_pool <= CATEGORY_ID_STRIDE:
         raise ValueError(f"category_pool {cfg.category_pool}: 1..{CATEGORY_ID_STRIDE}")
+    if cfg.category_set not in CATEGORY_SET_IDS:
+        raise ValueError(f"category_set {cfg.category_set}: one of {CATEGORY_SET_IDS}")
 
 
 def object_universe(cfg: GenConfig) -> tuple[list[int], list[int], set[int]]:

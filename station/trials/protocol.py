@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 from planning.grasp_source import GraspSource
 from station.loop.sources import make_source
-from station.objects import CATEGORIES, ObjectSpec, resolve_objects
+from station.objects import ObjectSpec, resolve_objects
+from station.objects.resolve import SCENE_CATEGORIES
 from station.runtime.jobs import JobFailure, map_jobs
 from station.sim.config import StationConfig
 from station.sim.meshcat import save_recording, start_recording
@@ -30,7 +31,7 @@ def object_set(objects_arg, seed: int, scale: float = 1.0) -> list[ObjectSpec]:
     if isinstance(objects_arg, str) and objects_arg in ("household", "random"):
         return resolve_objects(objects_arg, 10, seed)
     if objects_arg == "categories":
-        return resolve_objects(objects_arg, len(CATEGORIES), seed)
+        return resolve_objects(objects_arg, len(SCENE_CATEGORIES), seed)
     paths = [objects_arg] if isinstance(objects_arg, str) else list(objects_arg)
     return resolve_objects(paths, len(paths), seed, scale=scale)
 

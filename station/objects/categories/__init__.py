@@ -12,13 +12,15 @@ The ten household classes have generators here too, but none reproduces the fixe
 instances (station.objects.household), which stay the pick-trial test set.
 
 Families: everyday (banana, glasses, ball, mouse, box), kitchen (mug, bowl, spoon, can, bottle),
-tools (screwdriver, scissors, clamp, stapler, tape roll, marker); shared code in common.
+tools (screwdriver, scissors, clamp, stapler, tape roll, marker), real_scale (YCB-scale large box,
+large can, large bottle, drill, hammer: the size of the YCB household objects); shared code in
+common. CATEGORY_SETS says which classes a dataset draws from.
 """
 from __future__ import annotations
 
 import functools
 
-from station.objects.categories import everyday, kitchen, tools
+from station.objects.categories import everyday, kitchen, real_scale, tools
 from station.objects.categories.common import build_instance, problems
 from station.objects.spec import CATEGORY_ID_BASE, CATEGORY_ID_STRIDE, ObjectSpec
 
@@ -40,13 +42,23 @@ _REGISTRY = {
     "box": (everyday.box, (0.01, 0.80)),
     "marker": (tools.marker, (0.004, 0.06)),
     "clamp": (tools.clamp, (0.02, 0.90)),
+    # YCB-scale (real_scale): what the drawn sizes and densities give (the YCB ones: 0.35-1.1 kg)
+    "large_box": (real_scale.large_box, (0.04, 1.2)),
+    "large_can": (real_scale.large_can, (0.005, 1.6)),
+    "large_bottle": (real_scale.large_bottle, (0.008, 1.9)),
+    "drill": (real_scale.drill, (0.3, 1.8)),
+    "hammer": (real_scale.hammer, (0.15, 1.2)),
 }
 CATEGORIES = tuple(_REGISTRY)
+# The classes a "categories" draw uses, by set: a prefix of the registry (append only). A dataset
+# records its set (GenConfig.category_set), so that classes added later never change what an
+# existing dataset draws. 1: the first sixteen (a config that names no set); 2: + YCB-scale.
+CATEGORY_SETS = {1: CATEGORIES[:16], 2: CATEGORIES}
 CATEGORY_MASS_RANGES = {k: v[1] for k, v in _REGISTRY.items()}
 CATEGORY_ID_END = CATEGORY_ID_BASE + CATEGORY_ID_STRIDE * len(CATEGORIES)   # exclusive
 assert CATEGORY_ID_BASE + CATEGORY_ID_STRIDE * 25 <= 65_536                 # room for 25 classes
 
-__all__ = ["CATEGORIES", "CATEGORY_MASS_RANGES", "CATEGORY_ID_END", "category_id",
+__all__ = ["CATEGORIES", "CATEGORY_SETS", "CATEGORY_MASS_RANGES", "CATEGORY_ID_END", "category_id",
            "decode_category_id", "is_category_id", "category_object", "category_objects",
            "problems"]
 
