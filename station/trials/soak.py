@@ -43,18 +43,11 @@ USER_MESH_VARIANTS = 3            # seeds of write_user_mesh_files: 5 kinds x 3 
 
 
 def category_maker():
-    """(category_object, category names) if station.objects has category instances, else None."""
-    from station import objects
+    """(category_object, the classes of scenes and pick trials): a resumed soak draws what it drew."""
+    from station.objects import category_object
+    from station.objects.resolve import SCENE_CATEGORIES
 
-    if not hasattr(objects, "category_object"):
-        return None
-    names = getattr(objects, "CATEGORIES", None)
-    if names is None:
-        try:
-            from station.objects.categories import CATEGORIES as names
-        except ImportError:
-            return None
-    return objects.category_object, tuple(names)
+    return category_object, tuple(SCENE_CATEGORIES)
 
 
 @dataclass
