@@ -52,6 +52,9 @@ class ShippedWeights:
 SHIPPED: dict[str, ShippedWeights] = {w.name: w for w in (
     ShippedWeights("default", "detector", "rgd", 320,
                    "synth_v2, object-wise train split (rendered scenes, RG-D)", "MODEL_CARD.md"),
+    ShippedWeights("drake_wsg", "detector", "rgd", 320,
+                   "default.pt fine-tuned on synth_wsg (rendered scenes labelled for Drake's WSG 50, "
+                   "models/scenarios/drake_models.yaml), object-wise train split", "DRAKE_WSG_MODEL_CARD.md"),
     ShippedWeights("cornell_rgb", "detector", "rgb", 224,
                    "EfficientNet-Lite0 from ImageNet weights, fine-tuned on cornell-aug224 (real "
                    "Cornell images), image-wise split", "CORNELL_RGB_MODEL_CARD.md"),

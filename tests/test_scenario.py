@@ -121,3 +121,11 @@ def test_the_scenario_names_the_detector_weights_and_weights_overrides_it(tmp_pa
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "runs/none/model.pt" in err, err
     assert not (tmp_path / "r.json").exists()
+
+
+def test_the_drake_models_scenario_names_the_detector_of_its_hand():
+    from perception.weights import SHIPPED, resolve_weights
+
+    cfg = StationConfig.from_yaml(SCENARIOS / "drake_models.yaml")
+    assert cfg.detector_weights == "drake_wsg" and resolve_weights(cfg.detector_weights) == SHIPPED["drake_wsg"].path
+    assert StationConfig().detector_weights == "default"

@@ -3,7 +3,8 @@
 # is Drake's (examples and the manipulation course). Offline, name a local copy of drake_models:
 #   grasp-station pick --config models/scenarios/drake_models.yaml --package-path drake_models=DIR
 # The planner's gripper geometry and grasp frame are read from schunk_wsg_50_with_tip.sdf
-# (station/sim/gripper_model.py): it has no grasp frame of its own.
+# (station/sim/gripper_model.py): it has no grasp frame of its own. The detector is the one
+# fine-tuned on this hand's labels (models/detector/DRAKE_WSG_MODEL_CARD.md); --weights overrides it.
 directives:
 - add_model: {name: table, file: "package://grasp_station/table.sdf"}
 - add_weld: {parent: world, child: "table::table_top"}
@@ -20,3 +21,4 @@ directives:
     X_PC:
       translation: [0, 0, 0.09]
       rotation: !Rpy {deg: [90, 0, 90]}
+detector_weights: drake_wsg
