@@ -110,11 +110,11 @@ def test_package_path_flag_is_checked(tmp_path, capsys):
 
 
 def test_the_scenario_names_the_detector_weights_and_weights_overrides_it(tmp_path, capsys):
-    from station.commands.pick import sources_weights
+    from station.commands import common
 
-    assert sources_weights(["detector", "oracle"], None) == {"detector": {"weights": None}}
-    assert sources_weights(["detector"], None, "cornell_rgb") == {"detector": {"weights": "cornell_rgb"}}
-    assert sources_weights(["detector"], "default", "cornell_rgb") == {"detector": {"weights": None}}
+    assert common.sources_weights(["detector", "oracle"], None) == {"detector": {"weights": None}}
+    assert common.sources_weights(["detector"], None, "cornell_rgb") == {"detector": {"weights": "cornell_rgb"}}
+    assert common.sources_weights(["detector"], "default", "cornell_rgb") == {"detector": {"weights": None}}
     p = tmp_path / "cell.yaml"
     p.write_text("detector_weights: runs/none/model.pt\n")
     assert cli(["pick", "--config", str(p), "--trials", "1", "--json", str(tmp_path / "r.json")]) == 2

@@ -16,7 +16,6 @@ import argparse
 
 from perception.reporting import write_json
 from station.commands import common
-from station.commands.pick import sources_weights
 from station.loop.sources import source_names
 
 PROG = "grasp-station clear"
@@ -64,7 +63,7 @@ def _run(args) -> int:
     cfg = common.load_station_config(args.config, args.package_path)
     objects = common.config_objects(args.objects, cfg, args.config)
     common.object_count(objects, args.count)
-    source_options = sources_weights([args.source], args.weights, cfg.detector_weights).get(args.source, {})
+    source_options = common.sources_weights([args.source], args.weights, cfg.detector_weights).get(args.source, {})
     if args.seeds is not None and (args.meshcat or args.record):
         raise common.UsageError("--seeds cannot be combined with --meshcat or --record (one table only)")
     common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))

@@ -512,6 +512,41 @@ def detector_weights(weights: str | None) -> str | None:
     return weights
 
 
+def sources_weights(sources: list[str], weights: str | None, scenario_weights: str = "default") -> dict[str, dict]:
+    """Check every source's weights before anything is built; ``--weights`` goes to the
+    detector, or to the one peer source when it is the only source that loads weights. The
+    detector's default is the scenario's ``detector_weights``."""
+    from station.loop.sources import PEER_SOURCES
+
+    loaders = [s for s in sources if s == "detector" or s in PEER_SOURCES]
+    if weights is not None and not loaders:
+        raise UsageError(f"--weights: none of the sources {', '.join(sources)} loads weights")
+    target = "detector" if "detector" in loaders else (loaders[0] if len(loaders) == 1 else None)
+    if weights is not None and target is None:
+        raise UsageError(f"--weights: several peer sources ({', '.join(loaders)}); "
+                                "compare them with their shipped weights, or one at a time")
+    out: dict[str, dict] = {}
+    for name in loaders:
+        mine = weights if name == target else None
+        if name == "detector":
+            out[name] = {"weights": detector_weights(mine or scenario_weights)}
+        else:
+            check_peer_weights(name, mine)
+            out[name] = {"weights": mine}
+    return out
+
+
+def check_peer_weights(name: str, weights: str | None = None) -> None:
+    """A peer grasp source's weights file (``--weights`` or the shipped models/detector/NAME.pt)
+    must exist before anything is built: else one line naming the missing file, exit status 2."""
+    from station.loop.sources import peer_weights
+
+    path = peer_weights(name, weights)
+    if not path.is_file():
+        raise UsageError(f"{path}: the {name} weights are missing (--source {name} needs "
+                                "them); add the file or use another --source")
+
+
 def start_viewer(meshcat: bool, record: str | None):
     """A Meshcat server on localhost when watching or recording, else None."""
     if not (meshcat or record):

@@ -7,7 +7,7 @@ import time
 
 from perception.reporting import print_table, write_json
 from station.commands import common
-from station.loop.sources import PEER_SOURCES, peer_weights, source_names
+from station.loop.sources import source_names
 
 PROG = "grasp-station pick"
 
@@ -90,7 +90,7 @@ def _run(args) -> int:
         common.output_file(args.record)
     config = common.load_station_config(args.config, args.package_path)
     objects = common.config_objects(args.objects, config, args.config)
-    options = sources_weights(sources, args.weights, config.detector_weights)
+    options = common.sources_weights(sources, args.weights, config.detector_weights)
     ray = common.ray_address(args.ray, ("--meshcat", args.meshcat), ("--record", args.record))
     common.check_meshes(objects, config.scene.object_scale)
     from station.trials.report import (
@@ -146,34 +146,3 @@ def _run(args) -> int:
                                "trials": results})
         print(f"wrote {args.json}")
     return 0
-
-
-def sources_weights(sources: list[str], weights: str | None, scenario_weights: str = "default") -> dict[str, dict]:
-    """Check every source's weights before anything is built; ``--weights`` goes to the
-    detector, or to the one peer source when it is the only source that loads weights. The
-    detector's default is the scenario's ``detector_weights``."""
-    loaders = [s for s in sources if s == "detector" or s in PEER_SOURCES]
-    if weights is not None and not loaders:
-        raise common.UsageError(f"--weights: none of the sources {', '.join(sources)} loads weights")
-    target = "detector" if "detector" in loaders else (loaders[0] if len(loaders) == 1 else None)
-    if weights is not None and target is None:
-        raise common.UsageError(f"--weights: several peer sources ({', '.join(loaders)}); "
-                                "compare them with their shipped weights, or one at a time")
-    out: dict[str, dict] = {}
-    for name in loaders:
-        mine = weights if name == target else None
-        if name == "detector":
-            out[name] = {"weights": common.detector_weights(mine or scenario_weights)}
-        else:
-            check_peer_weights(name, mine)
-            out[name] = {"weights": mine}
-    return out
-
-
-def check_peer_weights(name: str, weights: str | None = None) -> None:
-    """A peer grasp source's weights file (``--weights`` or the shipped models/detector/NAME.pt)
-    must exist before anything is built: else one line naming the missing file, exit status 2."""
-    path = peer_weights(name, weights)
-    if not path.is_file():
-        raise common.UsageError(f"{path}: the {name} weights are missing (--source {name} needs "
-                                "them); add the file or use another --source")

@@ -51,7 +51,6 @@ def run(args, prog: str) -> int:
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.lcm import LcmInterfaceSystem
 
-    from station.commands.pick import sources_weights
     from station.loop.hardware import HardwarePickLoop, Outcome
     from station.loop.sources import make_source
     from station.sim.realsense import RealSenseCamera, RealSenseNoFrames
@@ -62,7 +61,7 @@ def run(args, prog: str) -> int:
     if args.policy == "both":
         raise common.UsageError("--hardware: one --policy (top1 or center)")
     config = common.load_station_config(args.hardware, args.package_path)
-    options = sources_weights([args.source], args.weights, config.detector_weights).get(args.source, {})
+    options = common.sources_weights([args.source], args.weights, config.detector_weights).get(args.source, {})
     url = _bus_url(config)
     camera = None
     try:
