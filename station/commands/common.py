@@ -512,7 +512,8 @@ def detector_weights(weights: str | None) -> str | None:
     return weights
 
 
-def sources_weights(sources: list[str], weights: str | None, scenario_weights: str = "default") -> dict[str, dict]:
+def sources_weights(sources: list[str], weights: str | None,
+                    scenario_weights: str | None = None) -> dict[str, dict]:
     """Check every source's weights before anything is built; ``--weights`` goes to the
     detector, or to the one peer source when it is the only source that loads weights. The
     detector's default is the scenario's ``detector_weights``."""
@@ -524,7 +525,7 @@ def sources_weights(sources: list[str], weights: str | None, scenario_weights: s
     target = "detector" if "detector" in loaders else (loaders[0] if len(loaders) == 1 else None)
     if weights is not None and target is None:
         raise UsageError(f"--weights: several peer sources ({', '.join(loaders)}); "
-                                "compare them with their shipped weights, or one at a time")
+                         "compare them with their shipped weights, or one at a time")
     out: dict[str, dict] = {}
     for name in loaders:
         mine = weights if name == target else None
@@ -544,7 +545,7 @@ def check_peer_weights(name: str, weights: str | None = None) -> None:
     path = peer_weights(name, weights)
     if not path.is_file():
         raise UsageError(f"{path}: the {name} weights are missing (--source {name} needs "
-                                "them); add the file or use another --source")
+                         "them); add the file or use another --source")
 
 
 def start_viewer(meshcat: bool, record: str | None):
