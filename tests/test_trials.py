@@ -181,3 +181,24 @@ def test_the_oracle_labels_for_its_positives_only(monkeypatch):
                       ground_truth=oracle.GroundTruth(()))
     assert oracle.OracleGraspSource().grasps(obs) == []
     assert seen and not seen[0].judge_at_planner_pose
+
+
+def test_the_oracle_keeps_an_object_to_its_grasps_near_the_centre_of_mass():
+    """An object's grasps under MIN_QUALITY (the centre of mass ~5 cm or more off the jaw line)
+    are dropped when it has better ones, and kept when they are all it has."""
+    import numpy as np
+
+    from perception.grasp import Grasp
+    from station.labels.label_types import Grasp3D, ObjectLabels, SceneLabels
+    from station.labels.oracle import MIN_QUALITY, ranked_positives
+
+    def obj(oid, qualities):
+        grasps = [Grasp3D(np.eye(4), 0.03, 0.05, oid, q) for q in qualities]
+        positives = [Grasp((10.0 * i, 5.0), 0.0, 20.0, 10.0, object_id=oid) for i, _ in enumerate(qualities)]
+        return ObjectLabels(oid, f"o{oid}", grasps, positives)
+
+    drill, pen = obj(1, [0.8, MIN_QUALITY - 0.1, 0.4]), obj(2, [0.2, 0.1])
+    kept = ranked_positives(SceneLabels([drill, pen]))
+    assert [(g.object_id, round(g.score, 2)) for g in kept] == [(1, 0.8), (1, 0.4), (2, 0.2), (2, 0.1)]
+    everything = ranked_positives(SceneLabels([drill, pen]), min_quality=0.0)
+    assert len(everything) == 5

@@ -4,7 +4,8 @@ It is the one grasp source that reads the simulator's ground truth, and it says 
 (``needs_ground_truth = True``): the harness then passes a ``GroundTruth`` as
 ``observation.ground_truth`` (the objects on the table and their poses; the labels too when the
 harness has already labelled the scene to judge "detected", so they are computed once). Grasps
-are ranked by the labeller's 3-D grasp quality.
+are ranked by the labeller's 3-D grasp quality; an object's grasps under ``MIN_QUALITY`` are
+dropped when it has better ones.
 """
 
 from __future__ import annotations
@@ -43,12 +44,21 @@ def label_scene(scene, intrinsics: CameraIntrinsics, X_WC, gripper: GripperGeome
                          np.random.default_rng(int(seed)), table_z, params)
 
 
-def ranked_positives(labels: SceneLabels) -> list[Grasp]:
-    """The labels' image positives, scored by their 3-D grasp's quality, best first."""
+# Quality is alignment times exp(-arm / 4 cm), arm = the centre of mass's distance from the jaw
+# line; under 0.3 the arm is about 5 cm or more. On the scanned YCB tables such grasps, chosen
+# by the centre policy, failed 8 of 11 picks (a heavy drill turning out of the fingers), those
+# above 0.3 failed 10 of 73 (docs/results.md, "Clearing tables of scanned YCB objects").
+MIN_QUALITY = 0.3
+
+
+def ranked_positives(labels: SceneLabels, min_quality: float = MIN_QUALITY) -> list[Grasp]:
+    """The labels' image positives, scored by their 3-D grasp's quality, best first; of an
+    object with a grasp of at least ``min_quality``, only those."""
     out = []
     for ol in labels.objects:
-        for g, g3 in zip(ol.positives, ol.grasps):
-            out.append(g.with_score(float(g3.quality)))
+        scored = [g.with_score(float(g3.quality)) for g, g3 in zip(ol.positives, ol.grasps)]
+        good = [g for g in scored if g.score >= min_quality]
+        out.extend(good or scored)
     return sorted(out, key=lambda g: -g.score)
 
 
@@ -59,10 +69,12 @@ class OracleGraspSource:
     needs_ground_truth = True
 
     def __init__(self, gripper: GripperGeometry = WSG50, seed: int = 0,
-                 labeller_params: LabellerParams | None = None, **_):
+                 labeller_params: LabellerParams | None = None,
+                 min_quality: float = MIN_QUALITY, **_):
         self.gripper = gripper
         self.seed = int(seed)
         self.labeller_params = labeller_params
+        self.min_quality = float(min_quality)
 
     def labels(self, observation: Observation) -> SceneLabels:
         gt = observation.ground_truth
@@ -77,4 +89,4 @@ class OracleGraspSource:
                            observation.table_z, self.labeller_params or LabellerParams.for_positives())
 
     def grasps(self, observation: Observation) -> list[Grasp]:
-        return ranked_positives(self.labels(observation))
+        return ranked_positives(self.labels(observation), self.min_quality)
