@@ -139,10 +139,9 @@ class SoakRunner:
         self.opts = opts
         self.config = (StationConfig() if opts.config_yaml is None
                        else StationConfig.from_yaml_text(opts.config_yaml))
-        cats = category_maker() if "category" in opts.kinds else None
-        self.category_object, self.categories = cats if cats else (None, ())
-        self.kinds = tuple(k for k in opts.kinds if k != "category" or cats)
-        self.skipped_kinds = tuple(k for k in opts.kinds if k not in self.kinds)
+        self.category_object, self.categories = (category_maker() if "category" in opts.kinds
+                                                 else (None, ()))
+        self.kinds = tuple(opts.kinds)
         self.user_files: list[Path] = []
         if "user" in self.kinds:
             from station.objects import cache_root
@@ -334,8 +333,7 @@ def memory_summary(recs: list[dict]) -> dict:
     return info
 
 
-def summary(recs: list[dict], opts: SoakOptions, wall_s: float | None = None,
-            skipped_kinds=()) -> dict:
+def summary(recs: list[dict], opts: SoakOptions, wall_s: float | None = None) -> dict:
     hist: dict[str, int] = {}
     by_mode: dict[str, dict[str, int]] = {}
     pick_failures: dict[str, int] = {}
@@ -351,7 +349,6 @@ def summary(recs: list[dict], opts: SoakOptions, wall_s: float | None = None,
     slow = sorted(recs, key=lambda r: -r.get("wall_s", 0.0))[:10]
     return {
         "trials": len(recs), "seed": opts.seed, "requested": opts.trials,
-        "skipped_kinds": list(skipped_kinds),
         "outcomes": dict(sorted(hist.items(), key=lambda kv: -kv[1])),
         "failure_reasons": dict(sorted(failures.items(), key=lambda kv: -kv[1])),
         "by_mode_and_kind": by_mode,
@@ -393,9 +390,6 @@ def run_soak(opts: SoakOptions) -> dict:
     have = {r["trial"] for r in done}
     t0 = time.perf_counter()
     runner = SoakRunner(opts)
-    if runner.skipped_kinds and opts.progress:
-        print(f"soak: skipping object kinds {', '.join(runner.skipped_kinds)} (not available)",
-              file=sys.stderr, flush=True)
     mode = "a" if (opts.resume and jsonl.is_file()) else "w"
     recs = list(done)
     with open(jsonl, mode) as f:
@@ -410,8 +404,7 @@ def run_soak(opts: SoakOptions) -> dict:
             recs.append(rec)
             if opts.progress:
                 print_progress(rec, len(recs), opts.trials, t0)
-    res = summary(sorted(recs, key=lambda r: r["trial"]), opts, time.perf_counter() - t0,
-                  runner.skipped_kinds)
+    res = summary(sorted(recs, key=lambda r: r["trial"]), opts, time.perf_counter() - t0)
     if opts.json:
         write_json(opts.json, {"command": "soak", "options": dataclasses.asdict(opts), "summary": res})
     return res
