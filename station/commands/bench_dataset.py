@@ -110,7 +110,7 @@ def main(argv: list[str]) -> int:
     def body() -> int:
         from perception.reporting import print_table, write_json
         from station.data.generate import LEGACY, Engine, generate
-        from station.data.spec import GenConfig
+        from station.data.spec import LATEST_CATEGORY_SET, GenConfig
 
         look = chosen_look(a.look, a.randomise)
         if a.out is not None:
@@ -127,8 +127,9 @@ def main(argv: list[str]) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             for name, engine, views, run_look in runs:
                 root = Path(a.out or tmp) / name
+                # the classes a new `dataset` folder draws, for both runs (the same scenes)
                 cfg = GenConfig(out=str(root), scenes=a.scenes, seed=a.seed, views=views,
-                                command="bench", look=run_look)
+                                command="bench", look=run_look, category_set=LATEST_CATEGORY_SET)
                 res = generate(cfg, workers=a.workers, progress=False, engine=engine)
                 results[name] = res["results"]
                 out[name] = {"engine": engine.to_dict(), **summarise(res, a.workers),
