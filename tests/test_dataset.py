@@ -391,6 +391,18 @@ def test_card_counts_classes_and_runs(tiny, capsys):
     assert f"over {len(runs) + 1} run(s)" in (root / "CARD.md").read_text()
 
 
+def test_card_rate_counts_the_images_its_runs_wrote(tiny):
+    """A run killed before its record leaves images without time: the rate is of the images the
+    recorded runs wrote, not of every image over their time."""
+    from station.data.card import card_text
+
+    _, root, _ = tiny
+    m = json.loads((root / "manifest.json").read_text())
+    run = {"finished": "t", "wall_s": 2.0, "written": 1, "workers": 1, "commit": "c", "command": "x"}
+    assert m["counts"]["images"] > 1
+    assert "(0.50 images/s written)" in card_text(m, [], [run], "tiny")
+
+
 def test_labels_follow_the_hand_of_the_scenario(tiny, tmp_path, capsys):
     """``GenConfig.gripper`` (``dataset --config``'s hand) makes the labels for that hand: one that
     closes to a 20 mm gap labels no contact under 20 + 4 mm, where ours (closing to 0) labels some

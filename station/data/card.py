@@ -81,6 +81,8 @@ def card_text(manifest: dict, classes: list[dict], runs: list[dict], name: str) 
     relabels = [r for r in runs if r.get("kind") == "relabel"]
     runs = [r for r in runs if r.get("kind", "generate") == "generate"]
     wall = sum(r["wall_s"] for r in runs)
+    # a run killed before its record is not in ``runs``: its images are in the counts, not its time
+    written = sum(r["written"] for r in runs)
     lines = [f"# Dataset card: {name}", "",
              "Synthetic multi-object RG-D grasp data made by grasp-station's generator "
              "(docs/dataset_format.md for the layout).", "",
@@ -90,7 +92,7 @@ def card_text(manifest: dict, classes: list[dict], runs: list[dict], name: str) 
              *look_lines(gen.get("look")),
              f"- Code: {', '.join(sorted({r['commit'] for r in runs})) or 'unknown'}.",
              f"- Generation time: {wall / 60:.1f} min over {len(runs)} run(s) "
-             f"({c['images'] / max(wall, 1e-9):.2f} images/s): "
+             f"({written / max(wall, 1e-9):.2f} images/s written): "
              + "; ".join(f"{r['finished']} {r['wall_s'] / 60:.1f} min, {r['written']} images written, "
                          f"{r['workers']} workers" for r in runs) + ".",
              *[f"- Relabelled {r['finished']} by code {r['commit']} in {r['wall_s'] / 60:.1f} min "
