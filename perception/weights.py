@@ -58,6 +58,9 @@ SHIPPED: dict[str, ShippedWeights] = {w.name: w for w in (
     ShippedWeights("cornell_rgb", "detector", "rgb", 224,
                    "EfficientNet-Lite0 from ImageNet weights, fine-tuned on cornell-aug224 (real "
                    "Cornell images), image-wise split", "CORNELL_RGB_MODEL_CARD.md"),
+    ShippedWeights("sim_rgb", "detector", "rgb", 224,
+                   "EfficientNet-Lite0 from ImageNet weights, trained on cornell_look renders only "
+                   "(grasp-station dataset --look cornell), object-wise train split", "SIM_RGB_MODEL_CARD.md"),
     ShippedWeights("ggcnn", "ggcnn", "depth", 300,
                    "synth_v2, object-wise train split (rendered scenes, depth)", "GGCNN_MODEL_CARD.md"),
     ShippedWeights("grconvnet", "grconvnet", "rgbd", 224,
