@@ -286,8 +286,8 @@ def test_soak_plan_is_per_index_and_resume_skips_done_trials(tmp_path, monkeypat
     monkeypatch.setattr(soak.SoakRunner, "run", fake_run)
     opts = soak.SoakOptions(trials=4, seed=3, kinds=("household", "random"), jsonl=str(tmp_path / "s.jsonl"),
                             json=str(tmp_path / "s.json"), progress=False, workers=0)
-    a = soak.plan_trial(opts, 7, opts.kinds, 0)
-    assert a == soak.plan_trial(opts, 7, opts.kinds, 0)            # a pure function of (seed, k)
+    a = soak.plan_trial(opts, 7, 0)
+    assert a == soak.plan_trial(opts, 7, 0)            # a pure function of (seed, k)
     assert 1 <= a.count <= 10 and a.policy in soak.POLICIES and a.source in soak.DEFAULT_SOURCES
     soak.run_soak(opts)
     # killed mid-write: a torn last line is dropped, the trial runs again

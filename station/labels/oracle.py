@@ -69,12 +69,10 @@ class OracleGraspSource:
     needs_ground_truth = True
 
     def __init__(self, gripper: GripperGeometry = WSG50, seed: int = 0,
-                 labeller_params: LabellerParams | None = None,
-                 min_quality: float = MIN_QUALITY, **_):
+                 labeller_params: LabellerParams | None = None, **_):
         self.gripper = gripper
         self.seed = int(seed)
         self.labeller_params = labeller_params
-        self.min_quality = float(min_quality)
 
     def labels(self, observation: Observation) -> SceneLabels:
         gt = observation.ground_truth
@@ -89,4 +87,4 @@ class OracleGraspSource:
                            observation.table_z, self.labeller_params or LabellerParams.for_positives())
 
     def grasps(self, observation: Observation) -> list[Grasp]:
-        return ranked_positives(self.labels(observation), self.min_quality)
+        return ranked_positives(self.labels(observation))

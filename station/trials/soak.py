@@ -93,10 +93,10 @@ class SoakTrial:
                 "reason": reason, "message": message, "phase": phase}
 
 
-def plan_trial(opts: SoakOptions, index: int, kinds: tuple, n_user_files: int,
+def plan_trial(opts: SoakOptions, index: int, n_user_files: int,
                categories: tuple = ()) -> SoakTrial:
     rng = np.random.default_rng([int(opts.seed), int(index)])
-    kind = str(kinds[rng.integers(len(kinds))])
+    kind = str(opts.kinds[rng.integers(len(opts.kinds))])
     max_count = max(1, min(int(opts.max_count), 10))
     count = 1 if (max_count == 1 or rng.random() >= opts.multi_fraction) else int(rng.integers(2, max_count + 1))
     source = str(opts.sources[rng.integers(len(opts.sources))])
@@ -141,9 +141,8 @@ class SoakRunner:
                        else StationConfig.from_yaml_text(opts.config_yaml))
         self.category_object, self.categories = (category_maker() if "category" in opts.kinds
                                                  else (None, ()))
-        self.kinds = tuple(opts.kinds)
         self.user_files: list[Path] = []
-        if "user" in self.kinds:
+        if "user" in opts.kinds:
             from station.objects import cache_root
             from station.objects.sample_meshes import write_user_mesh_files
 
@@ -153,7 +152,7 @@ class SoakRunner:
         self._sources: dict = {}
 
     def plan(self, index: int) -> SoakTrial:
-        return plan_trial(self.opts, index, self.kinds, len(self.user_files), self.categories)
+        return plan_trial(self.opts, index, len(self.user_files), self.categories)
 
     def source(self, name: str):
         from station.loop.sources import make_source
