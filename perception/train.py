@@ -186,10 +186,14 @@ def epoch_loader(data: TrainData, opts: TrainOptions, epoch: int, offset: int) -
 
     data.train_set.set_epoch(epoch)
     sampler = EpochSampler(data.n, opts.seed, epoch, offset * data.batch_size)
+    # An iterator draws its workers' base seed from `generator`, by default the global RNG that
+    # the proposal samplers share: a run resumed mid-epoch would draw it where the uninterrupted
+    # run did not, and every step after would differ.
+    generator = torch.Generator().manual_seed(opts.seed * 1000003 + epoch)
     return torch.utils.data.DataLoader(data.train_set, batch_size=data.batch_size, sampler=sampler,
                                        drop_last=True, num_workers=opts.workers, collate_fn=collate,
                                        persistent_workers=False, worker_init_fn=_worker_init,
-                                       prefetch_factor=4 if opts.workers else None)
+                                       prefetch_factor=4 if opts.workers else None, generator=generator)
 
 
 # ---- model, optimiser, schedule -----------------------------------------------------------------

@@ -141,6 +141,28 @@ def test_train_interrupted_with_ctrl_c_saves_and_resumes_where_it_was(tmp_path):
     _resumed_run_matches(cut, common, ref, whole, tmp_path)
 
 
+def test_an_epoch_of_batches_leaves_the_global_rng_alone():
+    """The proposal samplers draw from torch's global RNG; an epoch's loader must not, or a run
+    resumed mid-epoch (which opens its loader there) differs from the uninterrupted one."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from perception.train import epoch_loader
+
+    class Items(list):
+        def set_epoch(self, epoch):
+            pass
+
+    data = SimpleNamespace(train_set=Items((torch.tensor(i), i) for i in range(8)), n=8, batch_size=2)
+    opts = SimpleNamespace(seed=1, workers=0)
+    torch.manual_seed(0)
+    before = torch.get_rng_state()
+    batches = [ids for _, ids in epoch_loader(data, opts, epoch=1, offset=1)]
+    assert torch.equal(torch.get_rng_state(), before)
+    assert len(batches) == 3 and len(set(sum(batches, []))) == 6   # resumed after one batch
+
+
 def _resumed_run_matches(cut: Path, common: list, ref: list, whole: Path, tmp_path: Path) -> None:
     """Resume ``cut``: its log and final weights are the uninterrupted run's (``whole``)."""
     import torch
