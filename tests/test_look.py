@@ -43,6 +43,18 @@ def test_settings_parse_and_refuse():
             with_settings(CORNELL, bad)
 
 
+def test_the_jaw_is_drawn_by_the_looks_convention():
+    rule = CORNELL.jaw_rule(640, 480)
+    assert rule(40.0) == pytest.approx(CORNELL.jaw_side_fraction * 480 + CORNELL.jaw_per_opening * 40.0)
+    assert rule(80.0) > rule(40.0) > 0
+    assert with_settings(CORNELL, ["jaw_side_fraction=0", "jaw_per_opening=0"]).jaw_rule(640, 480) is None
+    # a manifest written before the setting existed: that look drew the projected finger width
+    old = {k: v for k, v in CORNELL.to_dict().items() if not k.startswith("jaw_")}
+    assert Look.from_dict(old).jaw_rule(640, 480) is None
+    with pytest.raises(ValueError, match="jaw_per_opening: expected >= 0"):
+        with_settings(CORNELL, ["jaw_per_opening=-1"])
+
+
 def test_closeup_fills_the_asked_fraction():
     rng = np.random.default_rng(0)
     intr = CameraIntrinsics(fx=580.0, fy=580.0)

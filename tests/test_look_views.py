@@ -81,6 +81,22 @@ def test_labels_lie_on_their_objects(cornell):
     assert (_overlaps(root, 200) > 0.1).mean() < 0.5       # the check sees a misplaced label image
 
 
+def test_rectangles_take_the_looks_jaw_and_the_finger_width_without_it(cornell, tmp_path):
+    _, root = cornell
+    rule = CORNELL.jaw_rule(640, SHORT_SIDE)
+    drawn = [Grasp.from_dict(d) for meta, *_ in _samples(root) for d in meta["positives"] + meta["negatives"]]
+    assert drawn and all(g.jaw_px == pytest.approx(rule(g.opening_px), abs=0.01) for g in drawn)
+    plain = with_settings(CORNELL, ["jaw_side_fraction=0", "jaw_per_opening=0"])
+    cfg = spec.GenConfig(out=str(tmp_path / "plain"), scenes=1, views=2, seed=0, command="test", look=plain)
+    generate.generate(cfg, workers=1, progress=False)
+    jaws = [Grasp.from_dict(d).jaw_px for meta, *_ in _samples(tmp_path / "plain") for d in meta["positives"]]
+    # the 22 mm finger width seen from 0.25-1.2 m: about 10-50 px, and not the look's rule
+    assert jaws and 5 < np.median(jaws) < 60
+    again = next(_samples(tmp_path / "plain"))[0]
+    first = json.loads((root / "images" / f"{again['id']}.json").read_text())
+    assert first["X_WC"] == again["X_WC"] and first["positives"] != again["positives"]   # same view
+
+
 def test_same_bytes_whatever_the_worker_count(cornell, tmp_path):
     cfg, root = cornell
     again = spec.GenConfig(**{**cfg.to_dict(), "out": str(tmp_path / "two")})

@@ -8,7 +8,8 @@ from near above), mostly single-object scenes, a plain board on a floor, harder 
 a consumer camera's exposure, white balance, blur, JPEG artefacts and a Kinect's depth. Its
 settings are recorded in the dataset's manifest and card; ``--randomise NAME=VALUE`` changes one
 (ablations: ``--randomise shadow_prob=0``). Only what the camera sees changes: the labels are the
-labeller's, re-projected into each view as before.
+labeller's, re-projected into each view as before; a look only draws their jaw side by the
+convention of the images it imitates (``jaw_side_fraction``, ``jaw_per_opening``).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import dataclasses
 import enum
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 
 class LookName(str, enum.Enum):
@@ -68,6 +70,13 @@ class Look:
     jpeg_prob: float = 0.6
     jpeg_quality: tuple[float, float] = (35.0, 95.0)
     depth_sensor: str = DepthSensor.KINECT.value
+    # the drawn rectangles' jaw side (only the drawing: which grasps, where, how wide stay the
+    # labeller's): ``jaw_side_fraction`` of the image's short side + ``jaw_per_opening`` of the
+    # drawn opening, the convention of Cornell's annotators (a least-squares fit to the jaw sides of
+    # the object-wise training labels of cornell-aug224: SIM_RGB_MODEL_CARD.md); both 0: the projected
+    # finger width, as the station's views and the looks made before it draw it
+    jaw_side_fraction: float = 0.045
+    jaw_per_opening: float = 0.28
 
     def __post_init__(self) -> None:
         self.check()
@@ -100,15 +109,25 @@ class Look:
             raise ValueError(f"depth_sensor: one of {', '.join(s.value for s in DepthSensor)}, "
                              f"got {self.depth_sensor!r}")
         for name in ("tilt_deg", "roll_deg", "aim_sigma", "white_balance_sigma", "pixel_noise_sigma",
-                     "light_colour_spread"):
+                     "light_colour_spread", "jaw_side_fraction", "jaw_per_opening"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected >= 0, got {getattr(self, name)!r}")
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
+    def jaw_rule(self, width_px: int, height_px: int) -> Callable[[float], float] | None:
+        """The drawn jaw side in pixels as a function of the drawn opening for an image of this
+        size; None where the look draws the projected finger width."""
+        if self.jaw_side_fraction == 0 and self.jaw_per_opening == 0:
+            return None
+        base = self.jaw_side_fraction * min(width_px, height_px)
+        return lambda opening_px: base + self.jaw_per_opening * opening_px
+
     @classmethod
     def from_dict(cls, d: dict) -> Look:
+        # a manifest from before the jaw settings: those looks drew the finger width
+        d = {"jaw_side_fraction": 0.0, "jaw_per_opening": 0.0, **d}
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 

@@ -1,15 +1,16 @@
 """3-D labels drawn as image grasp rectangles for one camera (docs/conventions.md, 'Image grasp rectangles').
 
 A grasp becomes a Cornell-style rectangle: centre = projection of the grasp point, opening = the
-distance between the projected fingers at the drawn width, jaw = projected finger width, angle =
-projected closing axis. Positives are drawn at their contact width plus ``draw_margin_m`` per
-side. Negatives that the rectangle metric (docs/metric.md) would count as matching a positive are
+distance between the projected fingers at the drawn width, jaw = projected finger width (or a
+look's drawing convention, ``jaw_rule``), angle = projected closing axis. Positives are drawn at
+their contact width plus ``draw_margin_m`` per side. Negatives that the rectangle metric (docs/metric.md) would count as matching a positive are
 dropped, so no negative is "correct".
 """
 
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -28,8 +29,11 @@ def project_grasp(X_WG: np.ndarray, opening_m: float, intrinsics: CameraIntrinsi
 
 
 def _project(X_WG: np.ndarray, opening_m: float, intrinsics: CameraIntrinsics, X_CW: np.ndarray,
-             gripper: GripperGeometry, score: float, object_id: int | None, min_px: float) -> Grasp | None:
-    """:func:`project_grasp` with the camera's inverse pose given (a view draws hundreds)."""
+             gripper: GripperGeometry, score: float, object_id: int | None, min_px: float,
+             jaw_rule: Callable[[float], float] | None = None) -> Grasp | None:
+    """:func:`project_grasp` with the camera's inverse pose given (a view draws hundreds);
+    ``jaw_rule``: the jaw side drawn from the opening (a dataset's convention) instead of the
+    projected finger width."""
     o, x, y = X_WG[:3, 3], X_WG[:3, 0], X_WG[:3, 1]
     hw = gripper.finger_width_m / 2
     pts_W = np.array([o, o - x * opening_m / 2, o + x * opening_m / 2, o - y * hw, o + y * hw])
@@ -40,7 +44,7 @@ def _project(X_WG: np.ndarray, opening_m: float, intrinsics: CameraIntrinsics, X
     u, v = intrinsics.project(p_C).T
     ex, ey = float(u[2] - u[1]), float(v[2] - v[1])
     opening_px = float(np.hypot(ex, ey))
-    jaw_px = float(np.hypot(u[4] - u[3], v[4] - v[3]))
+    jaw_px = float(np.hypot(u[4] - u[3], v[4] - v[3])) if jaw_rule is None else float(jaw_rule(opening_px))
     if opening_px < min_px or jaw_px < min_px:
         return None
     g = Grasp((u[0], v[0]), math.degrees(math.atan2(ey, ex)), opening_px, jaw_px,
@@ -53,9 +57,11 @@ def _project(X_WG: np.ndarray, opening_m: float, intrinsics: CameraIntrinsics, X
 
 
 def project_labels(labels: SceneLabels, intrinsics: CameraIntrinsics, X_WC: np.ndarray,
-                   gripper: GripperGeometry = WSG50, params: LabellerParams | None = None) -> SceneLabels:
+                   gripper: GripperGeometry = WSG50, params: LabellerParams | None = None,
+                   jaw_rule: Callable[[float], float] | None = None) -> SceneLabels:
     """Image rectangles of 3-D labels for one camera; grasps not fully in the image are dropped,
-    as are negatives that the paper's metric would count as matching a positive."""
+    as are negatives that the paper's metric would count as matching a positive. ``jaw_rule``:
+    see :func:`_project` (``Look.jaw_rule``)."""
     params = params or LabellerParams()
     X_CW = invert_pose(np.asarray(X_WC, dtype=float))
     out = []
@@ -63,7 +69,7 @@ def project_labels(labels: SceneLabels, intrinsics: CameraIntrinsics, X_WC: np.n
         n = ObjectLabels(ol.object_id, ol.name, proposals=ol.proposals, rejections=dict(ol.rejections))
         for g3 in ol.grasps:
             g2 = _project(g3.X_WG, g3.opening_m + 2 * params.draw_margin_m, intrinsics, X_CW,
-                          gripper, 1.0, ol.object_id, params.min_rect_px)
+                          gripper, 1.0, ol.object_id, params.min_rect_px, jaw_rule)
             if g2 is not None:
                 n.grasps.append(g3)
                 n.positives.append(g2)
@@ -80,7 +86,8 @@ def project_labels(labels: SceneLabels, intrinsics: CameraIntrinsics, X_WC: np.n
             if len(n.negatives) >= params.max_negatives_per_object:
                 break
             draw = max(g3.opening_m, params.min_width_m) + 2 * params.draw_margin_m
-            g2 = _project(g3.X_WG, draw, intrinsics, X_CW, gripper, 0.0, ol.object_id, params.min_rect_px)
+            g2 = _project(g3.X_WG, draw, intrinsics, X_CW, gripper, 0.0, ol.object_id, params.min_rect_px,
+                          jaw_rule)
             if g2 is None:
                 continue
             r2 = 0.5 * math.hypot(g2.opening_px, g2.jaw_px)
