@@ -273,3 +273,19 @@ def test_shipped_grconvnet_cornell_model_finds_real_grasps():
     torch.manual_seed(0)
     det.model = build_network(det.cfg).eval()                   # untrained: the same decoding, no skill
     assert hits(det) <= 4                      # measured 0 (three random inits)
+
+
+def test_an_rgb_run_resumes_without_its_options_again(tmp_path):
+    """--resume takes the run's own network: an RGB run on cornell-aug resumes without --input-mode
+    (the default preset's RG-D input was checked against the images before)."""
+    import torch
+
+    from station.commands.train import main as train_main
+    root = _write_layout(tmp_path / "aug", originals=tuple(range(100, 110)), augs=1)
+    out = tmp_path / "run"
+    common = ["--data", str(root), "--format", "cornell-aug", "--split", "image", "--out", str(out),
+              "--batch-size", "2", "--workers", "0", "--no-eval", "--set", "backbone_widths=8,16,24,32,48"]
+    assert train_main(common + ["--input-mode", "rgb", "--input-size", "128", "--epochs", "1"]) == 0
+    assert train_main(common[:-2] + ["--epochs", "2", "--resume"]) == 0
+    state = torch.load(out / "last.pt", weights_only=True)
+    assert state["step"] == 8 and state["config"]["input_mode"] == "rgb" and state["config"]["input_size"] == 128

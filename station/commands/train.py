@@ -22,6 +22,7 @@ training checkpoint, no training images) is one line and exit status 2, before a
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from station.commands.common import (
     Parser,
@@ -139,7 +140,7 @@ def main(argv: list[str]) -> int:
             if args.input_mode == "depth":
                 raise UsageError("--input-mode depth: our detector takes rgd, rgb or rgbd input (depth alone: "
                                  "--model ggcnn or grconvnet)")
-            mode = _check_init(args) if args.init else None
+            mode = _check_init(args) if args.init else _check_resume(args) if args.resume else None
             if mode is None:
                 mode = _check_config(args)
         if args.lr is None:
@@ -165,16 +166,7 @@ def main(argv: list[str]) -> int:
                                  "object-wise split is by blocks of consecutive originals)")
         out = output_dir(args.out)
         if args.resume:
-            existing_file(out / "last.pt", "--resume: checkpoint")
-            if args.model == "detector":
-                from perception.peers import is_map_checkpoint
-                try:
-                    peer = is_map_checkpoint(out / "last.pt")
-                except CheckpointError as e:
-                    raise UsageError(str(e).splitlines()[0]) from None
-                if peer:
-                    raise UsageError(f"--resume: {out / 'last.pt'} is a GG-CNN / GR-ConvNet run: pass its "
-                                     "--model (ggcnn or grconvnet)")
+            existing_file(out / "last.pt", "--resume: checkpoint")     # a peer's (ours: _check_resume)
         try:
             torch.device(args.device)
         except RuntimeError:
@@ -227,6 +219,26 @@ def _check_config(args) -> str:
         return get_config(args.preset, **config_overrides(args)).input_mode
     except (TypeError, ValueError) as e:
         raise UsageError(f"--set: {e}") from None
+
+
+def _check_resume(args) -> str:
+    """``--resume``'s checks before the data's (the run keeps its own network, so the preset's
+    input mode does not apply); the resumed run's input mode."""
+    from perception.detector import CheckpointError, load_checkpoint
+    from perception.peers import is_map_checkpoint
+
+    if args.config_set:
+        raise UsageError("--set: --resume continues OUT/last.pt with its own network; --set starts a new one")
+    path = existing_file(Path(args.out) / "last.pt", "--resume: checkpoint")
+    try:
+        if is_map_checkpoint(path):
+            raise UsageError(f"--resume: {path} is a GG-CNN / GR-ConvNet run: pass its --model (ggcnn or grconvnet)")
+        mode = load_checkpoint(path)["config"]["input_mode"]
+    except (CheckpointError, KeyError, TypeError) as e:
+        raise UsageError(f"--resume: {str(e).splitlines()[0] if str(e) else f'{path} is not a training checkpoint'}") from None
+    if args.input_mode and args.input_mode != mode:
+        raise UsageError(f"--input-mode {args.input_mode}: the resumed run ({path}) takes {mode!r} input")
+    return mode
 
 
 def _check_init(args) -> str:
