@@ -9,6 +9,9 @@
   all ground truths; FPPI = false positives / images (empty scenes included). "Miss rate at 1 FPPI"
   is the miss rate at the lowest threshold whose FPPI <= 1 (the curve's point nearest 1 FPPI from
   below). The reference code's coarse sweep [0.1, 0.3, 0.5, 0.7, 0.9] is reported too.
+* Box fit: the top-1 grasp's opening and jaw over those of the nearest ground truth whose angle
+  is within 30 deg (medians): whether the boxes are drawn too small or too large, which the
+  Jaccard sweep shows only as a gap that grows with J.
 * Per object: detections are assigned to the object under their centre (label image) or, without
   one, to the object of the nearest ground truth; per object we report top-1 at J 0.25 and the miss
   rate at the 1-FPPI threshold.
@@ -57,6 +60,7 @@ class Evaluation:
         self.top1 = []             # per image with GT: max Jaccard (angle-ok) of the top-1 vs GT
         self.det_scores, self.det_tp = [], []
         self.gt_best = []          # per GT: best score of a matching detection (J > 0.25), -1 if none
+        self.box_fit = []          # per image: (opening, jaw) of the top-1 / the nearest angle-ok GT
         self.obj = defaultdict(lambda: {"images": 0, "top1": [], "gt_best": [], "det_scores": [], "det_tp": []})
 
     def add(self, preds: Sequence[Grasp], truths: Sequence[Grasp], label: np.ndarray | None = None,
@@ -66,6 +70,8 @@ class Evaluation:
         J = match_matrix(preds, truths)
         if truths:
             self.top1.append(float(J[0].max()) if preds else 0.0)
+            if preds:
+                self._add_box_fit(preds[0], truths)
         tp = (J > 0.25).any(axis=1) if len(truths) else np.zeros(len(preds), bool)
         self.det_scores += [g.score for g in preds]
         self.det_tp += tp.tolist()
@@ -85,6 +91,13 @@ class Evaluation:
             if tj:
                 rec["top1"].append(float(J[di[0], tj].max()) if di else 0.0)
             rec["gt_best"] += [gt_best[j] for j in tj]
+
+    def _add_box_fit(self, top: Grasp, truths: Sequence[Grasp]) -> None:
+        ok = [t for t in truths if angle_difference_deg(top.angle_deg, t.angle_deg) < 30.0
+              and t.opening_px > 0 and t.jaw_px > 0]
+        if ok:
+            t = min(ok, key=lambda t: math.hypot(top.center_px[0] - t.center_px[0], top.center_px[1] - t.center_px[1]))
+            self.box_fit.append((top.opening_px / t.opening_px, top.jaw_px / t.jaw_px))
 
     @staticmethod
     def _assign(p: Grasp, truths: Sequence[Grasp], label: np.ndarray | None):
@@ -132,6 +145,10 @@ class Evaluation:
         res["threshold_at_1fppi"] = best["threshold"]
         res["fppi_curve"] = curve
         res["paper_sweep"] = self.curve(PAPER_THRESHOLDS)
+        fit = np.array(self.box_fit).reshape(-1, 2)
+        res["box_fit"] = {"images": int(len(fit)),   # None without a comparable pair, never a NaN
+                          "opening_ratio_median": float(np.median(fit[:, 0])) if len(fit) else None,
+                          "jaw_ratio_median": float(np.median(fit[:, 1])) if len(fit) else None}
         thr = best["threshold"] if best["threshold"] is not None else float("inf")
         per = []
         for o, rec in sorted(self.obj.items(), key=lambda kv: (kv[0] is None, kv[0] or 0)):
@@ -251,6 +268,10 @@ def report(res: dict, out_dir: Path | None, title: str) -> None:
     print_table(title, [row])
     print_table("miss rate vs FPPI (reference sweep)", [
         {"threshold": c["threshold"], "fppi": c["fppi"], "miss_rate": c["miss_rate"]} for c in res["paper_sweep"]])
+    fit = res.get("box_fit") or {}
+    if fit.get("images"):
+        print(f"box fit: the top-1's opening is {fit['opening_ratio_median']:.2f} and its jaw "
+              f"{fit['jaw_ratio_median']:.2f} of the nearest ground truth's (medians, {fit['images']} images)")
     if res.get("per_class"):
         print_table("per class (objects pooled by name)", res["per_class"])
     if out_dir is not None:

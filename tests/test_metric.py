@@ -41,6 +41,20 @@ def test_top1_angle_modulo_180():
     assert ev.summary()["top1_j0.40"] == 1.0
 
 
+def test_box_fit_compares_the_top1_with_the_nearest_angle_compatible_truth():
+    ev = Evaluation()
+    # the top-1 is half as wide across the jaw as the truth beside it; the nearer truth at 90 deg
+    # and the lower-scored prediction do not count
+    ev.add([G(0, 0, o=20, j=5, s=0.9), G(0, 0, o=80, j=40, s=0.1)], [G(1, 0, a=90.0, o=10, j=10), G(6, 0, o=20, j=10)])
+    ev.add([G(0, 0, o=30, j=10)], [G(0, 0, o=20, j=10)])
+    ev.add([G(0, 0, a=60.0)], [G(0, 0)])             # no truth within 30 deg: not counted
+    fit = ev.summary()["box_fit"]
+    assert fit["images"] == 2
+    assert fit["opening_ratio_median"] == pytest.approx(1.25)
+    assert fit["jaw_ratio_median"] == pytest.approx(0.75)
+    assert Evaluation().summary()["box_fit"] == {"images": 0, "opening_ratio_median": None, "jaw_ratio_median": None}
+
+
 def test_miss_rate_vs_fppi_hand_computed():
     ev = Evaluation()
     # image A: 2 GT; a TP at 0.9, an FP at 0.8, a TP for the 2nd GT at 0.3
