@@ -96,8 +96,13 @@ class Evaluation:
         ok = [t for t in truths if angle_difference_deg(top.angle_deg, t.angle_deg) < 30.0
               and t.opening_px > 0 and t.jaw_px > 0]
         if ok:
-            t = min(ok, key=lambda t: math.hypot(top.center_px[0] - t.center_px[0], top.center_px[1] - t.center_px[1]))
+            t = self._nearest(top, ok)
             self.box_fit.append((top.opening_px / t.opening_px, top.jaw_px / t.jaw_px))
+
+    @staticmethod
+    def _nearest(p: Grasp, truths: Sequence[Grasp]) -> Grasp:
+        """The ground truth whose centre is nearest to ``p``'s."""
+        return min(truths, key=lambda t: math.hypot(p.center_px[0] - t.center_px[0], p.center_px[1] - t.center_px[1]))
 
     @staticmethod
     def _assign(p: Grasp, truths: Sequence[Grasp], label: np.ndarray | None):
@@ -106,8 +111,7 @@ class Evaluation:
             return under
         if not truths:
             return None
-        d = [math.hypot(p.center_px[0] - t.center_px[0], p.center_px[1] - t.center_px[1]) for t in truths]
-        return truths[int(np.argmin(d))].object_id
+        return Evaluation._nearest(p, truths).object_id
 
     def curve(self, thresholds: Sequence[float] | None = None) -> list[dict]:
         scores = np.array(self.det_scores)
