@@ -172,7 +172,7 @@ def generate_scene(cfg: GenConfig, s: int, engine: Engine | None = None) -> dict
     stats["grasps_3d"] = [(o.name, len(o.grasps)) for o in labels3d.objects]
     table_body = station.plant.GetBodyByName("table_top", station.table)
     intr: CameraIntrinsics = config.intrinsics
-    jaw_rule = None if look is None else look.jaw_rule(intr.width, intr.height)
+    jaw_rule = cfg.jaw_rule(intr)
     on_ids = [sp.object_id for sp, _ in on_table]
     # the orbit camera aims at the middle of the objects on the table (the workspace if none)
     aim = (np.mean([X[:2, 3] for _, X in on_table], axis=0) if on_table

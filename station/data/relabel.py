@@ -49,9 +49,8 @@ def relabel_scene(cfg: GenConfig, s: int) -> int:
     labels3d = scene_labels(cfg, s, on_table)
     for iid, meta in zip(ids, metas):
         intr = CameraIntrinsics.from_dict(meta["intrinsics"])
-        jaw_rule = None if cfg.look is None else cfg.look.jaw_rule(intr.width, intr.height)
         proj = project_labels(labels3d, intr, np.asarray(meta["X_WC"], dtype=float), cfg.gripper_geometry(),
-                              jaw_rule=jaw_rule)
+                              jaw_rule=cfg.jaw_rule(intr))
         meta.update(label_fields(proj))
         files.write_sample_json(root / "images" / f"{iid}.json", meta)
     return s

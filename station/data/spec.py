@@ -72,6 +72,11 @@ class GenConfig:
         if isinstance(self.look, dict):
             self.look = Look.from_dict(self.look)
 
+    def jaw_rule(self, intrinsics):
+        """The look's jaw drawing for images of this camera (``Look.jaw_rule``); None: the
+        projected finger width (the station's views)."""
+        return None if self.look is None else self.look.jaw_rule(intrinsics.width, intrinsics.height)
+
     def gripper_geometry(self):
         """The labeller's ``GripperGeometry``."""
         from planning.gripper import WSG50, GripperGeometry
