@@ -680,8 +680,8 @@ def train(opts: TrainOptions, command: str | None = None, network: Network | Non
     det = net.inference(model.cpu().eval(), cfg, opts.threads)
     meta = {"steps": step, "train_wall_s": wall, "train_images": data.n, "command": command, "init": opts.init}
     if getattr(cfg, "pretrained", "none") == "imagenet":     # the peers' configs have no such field
-        from perception.model.efficientnet_lite import VARIANTS
-        meta["pretrained"] = VARIANTS[cfg.backbone][1].record()
+        from perception.model.efficientnet_lite import LITE0_IMAGENET
+        meta["pretrained"] = LITE0_IMAGENET.record()
     det.save(out / "model.pt", half=True, meta=meta)
     summary = {**run_info, "steps": step, "epochs": step / data.steps_per_epoch, "wall_s": wall}
     if not opts.no_eval:

@@ -1,4 +1,4 @@
-"""The efficientnet_lite backbones: their ImageNet weights from the installed wheel (offline), its
+"""The efficientnet_lite0 backbone: its ImageNet weights from the installed wheel (offline), its
 output map, training from it, its ONNX export, and that checkpoints from before it detect as before."""
 
 import numpy as np
@@ -12,7 +12,7 @@ from perception.detector import Detector
 from perception.grasp import Grasp
 from perception.model import build_model
 from perception.model import efficientnet_lite as lite
-from perception.model.efficientnet_lite import LITE0_IMAGENET, EfficientNetLiteTrunk, PretrainedWeightsError
+from perception.model.efficientnet_lite import LITE0_IMAGENET, EfficientNetLite0Trunk, PretrainedWeightsError
 from station.commands import train as train_cmd
 
 torch.set_num_threads(1)
@@ -28,34 +28,22 @@ def test_the_imagenet_weights_are_installed_with_the_package():
     assert rec["package"] == "efficientnet-lite0-pytorch-model" and rec["version"] == "0.1.0"
 
 
-def test_the_lite2_weights_are_installed_with_the_package():
-    try:
-        path = lite.LITE2_IMAGENET.path()
-    except PretrainedWeightsError as e:
-        pytest.fail(str(e))
-    assert path.stat().st_size > 20_000_000
-    assert lite.LITE2_IMAGENET.record()["version"] == "0.1.0"
-
-
-@pytest.mark.parametrize("variant, channels", [("efficientnet_lite0", 112), ("efficientnet_lite2", 120)])
-def test_the_trunk_ends_at_stride_16(variant, channels):
-    net = EfficientNetLiteTrunk(3, variant).eval()
+def test_the_trunk_ends_at_stride_16_with_112_channels():
+    net = EfficientNetLite0Trunk(3).eval()
     with torch.no_grad():
-        assert net(torch.zeros(1, 3, 224, 224)).shape == (1, channels, 14, 14)
-        assert net(torch.zeros(2, 3, 320, 320)).shape == (2, channels, 20, 20)
-        assert EfficientNetLiteTrunk(4, variant)(torch.zeros(1, 4, 64, 96)).shape == (1, channels, 4, 6)
+        assert net(torch.zeros(1, 3, 224, 224)).shape == (1, 112, 14, 14)
+        assert net(torch.zeros(2, 3, 320, 320)).shape == (2, 112, 20, 20)
+        assert EfficientNetLite0Trunk(4)(torch.zeros(1, 4, 64, 96)).shape == (1, 112, 4, 6)
 
 
-@pytest.mark.parametrize("variant, last", [("efficientnet_lite0", 10), ("efficientnet_lite2", 14)])
-def test_every_trunk_tensor_comes_from_the_file(variant, last):
-    net = EfficientNetLiteTrunk(3, variant)
-    raw = torch.load(net.imagenet.path(), weights_only=True)
+def test_every_trunk_tensor_comes_from_the_file():
+    raw = torch.load(LITE0_IMAGENET.path(), weights_only=True)
+    net = EfficientNetLite0Trunk(3)
     net.load_imagenet()
     sd = net.state_dict()
-    assert len(net.blocks) == last + 1
-    assert torch.equal(sd[f"blocks.{last}.project_conv.weight"], raw[f"_blocks.{last}._project_conv.weight"])
+    assert torch.equal(sd["blocks.10.project_conv.weight"], raw["_blocks.10._project_conv.weight"])
     assert torch.equal(sd["blocks.3.bn1.running_var"], raw["_blocks.3._bn1.running_var"])
-    rgbd = EfficientNetLiteTrunk(4, variant)
+    rgbd = EfficientNetLite0Trunk(4)
     rgbd.load_imagenet()
     stem = rgbd.state_dict()["conv_stem.weight"]
     assert torch.equal(stem[:, :3], raw["_conv_stem.weight"])
@@ -69,7 +57,7 @@ def test_a_missing_package_is_named_in_one_line(monkeypatch, tmp_path, capsys):
         absent.path()
     from perception.datasets.toy import write_toy_dataset
     data = write_toy_dataset(tmp_path / "d", n_images=4, seed=1)
-    monkeypatch.setitem(lite.VARIANTS, "efficientnet_lite0", (lite.LITE0_STAGES, absent))
+    monkeypatch.setattr(lite, "LITE0_IMAGENET", absent)
     out = tmp_path / "run"
     code = train_cmd.main(["--data", str(data), "--preset", "lite0_rgd", "--epochs", "1", "--no-eval",
                            "--out", str(out)])
@@ -85,8 +73,8 @@ def test_the_preset_and_an_init_of_another_network_are_refused(capsys, tmp_path)
     one_line_error(capsys, code, "--init")
 
 
-def test_imagenet_weights_are_for_the_lite_backbones_only():
-    with pytest.raises(ValueError, match="efficientnet_lite backbones only"):
+def test_imagenet_weights_are_for_the_lite0_backbone_only():
+    with pytest.raises(ValueError, match="efficientnet_lite0 backbone only"):
         get_config("default", pretrained="imagenet")
     with pytest.raises(ValueError, match="pretrained must be one of"):
         get_config("lite0_rgb", pretrained="jft")
@@ -133,12 +121,11 @@ def test_a_few_training_steps_from_imagenet_lower_the_loss():
     assert losses[-1] < 0.8 * losses[0], losses
 
 
-@pytest.mark.parametrize("variant", ["efficientnet_lite0", "efficientnet_lite2"])
-def test_onnx_matches_torch_for_the_lite_networks(tmp_path, variant):
+def test_onnx_matches_torch_for_the_lite0_network(tmp_path):
     pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
     torch.manual_seed(0)
-    det = Detector.from_config(get_config("lite0_rgb", backbone=variant), seed=0)
+    det = Detector.from_config(get_config("lite0_rgb"), seed=0)
     det.model.backbone.load_imagenet()
     path = tmp_path / "lite0.pt"
     det.save(path, half=False)
