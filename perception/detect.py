@@ -192,58 +192,70 @@ def _default_detector(wpath: Path, n: int, backend: str, onnx_path: str | Path |
 def benchmark(weights: str | Path, images: Sequence[tuple[np.ndarray, np.ndarray | None]],
               threads: Sequence[int] = (1, 2), paper_images: int = 3,
               backends: Sequence[str] = BACKENDS, onnx_path: str | Path | None = None,
-              warmup: int = 3) -> dict:
-    """Time the default preset (``weights`` if that file exists, else a random init) with each
-    backend at each thread count (torch threads = ONNX Runtime intra-op threads), the backends
-    interleaved image by image in the same run (alternating which goes first) so that the load of
-    other processes weighs on both alike; then the paper preset (torch, random init) on
-    ``paper_images`` images at the best count.
+              warmup: int = 3, baseline: str | Path | None = None) -> dict:
+    """Time our detector (``weights`` if that file exists, else a random init of the default
+    preset) with each backend at each thread count (torch threads = ONNX Runtime intra-op threads),
+    the backends interleaved image by image in the same run (alternating which goes first) so that
+    the load of other processes weighs on both alike; ``baseline`` (another checkpoint, e.g. the
+    shipped ``default.pt``) is timed in the same interleaving, so that a candidate's cost is read
+    as a ratio to it; then the paper preset (torch, random init) on ``paper_images`` images at the
+    best count.
 
     The onnx backend loads ``onnx_path`` (None: the export cached beside the weights, written when
-    missing; in memory for a random init); without onnxruntime (or, when an export is needed, onnx
-    + onnxscript) it is skipped and said so in ``skipped``.
+    missing; in memory for a random init; the baseline always its own cached export); without
+    onnxruntime (or, when an export is needed, onnx + onnxscript) it is skipped and said so in
+    ``skipped``.
 
-    Returns ``rows`` (one per backend x threads: median ms per stage (Detector.profile), median /
-    p90 / min end to end, median CPU ms of this process per image (less affected by other
-    processes than the wall clock), load average; one for the paper preset), ``onnx_speedup`` (torch median
-    / onnx median, per thread count), ``paper_over_default``, ``default_best_ms`` (and its backend
-    and threads), ``target_ms``, ``cpu_count``, ``skipped``."""
+    Returns ``rows`` (one per network x backend x threads, ``network`` ``weights`` / ``baseline``
+    and ``preset`` its config's name: median ms per stage (Detector.profile), median / p90 / min end
+    to end, median CPU ms of this process per image (less affected by other processes than the
+    wall clock), load average; one for the paper preset, network ``paper``), ``onnx_speedup``
+    (torch median / onnx median of ``weights``, per thread count), ``over_baseline`` (``weights``
+    median / baseline median per ``"backend/threads"``; empty without a baseline),
+    ``paper_over_default``, ``default_best_ms`` (the best of ``weights``, and its backend and
+    threads), ``target_ms``, ``cpu_count``, ``skipped``."""
     import torch
 
     from perception.detector import STAGES, Detector
     from perception.onnx_backend import OnnxUnavailable
-    wpath = Path(weights)
-    rows, skipped, speedup = [], {}, {}
+    nets = [("weights", Path(weights), onnx_path)] + ([("baseline", Path(baseline), None)] if baseline else [])
+    rows, skipped, speedup, over = [], {}, {}, {}
     for n in threads:
         torch.set_num_threads(n)
         dets = {}
-        for b in backends:
-            if b in skipped:
-                continue
-            try:
-                dets[b] = _default_detector(wpath, n, b, onnx_path)
-            except OnnxUnavailable as e:
-                skipped[b] = str(e)
+        for role, wpath, onnx in nets:
+            for b in backends:
+                if b in skipped:
+                    continue
+                try:
+                    dets[role, b] = _default_detector(wpath, n, b, onnx)
+                except OnnxUnavailable as e:
+                    skipped[b] = str(e)
         for det, _ in dets.values():
             for rgb, d in images[:warmup]:
                 det.profile(rgb, d)
-        runs = {b: [] for b in dets}
+        runs = {k: [] for k in dets}
         order = list(dets)
         for i, (rgb, d) in enumerate(images):
-            for b in (order if i % 2 == 0 else order[::-1]):
+            for k in (order if i % 2 == 0 else order[::-1]):
                 c = time.process_time()
-                ms = dets[b][0].profile(rgb, d)[1]
-                runs[b].append({**ms, "cpu": (time.process_time() - c) * 1000})
-        for b, ts in runs.items():
+                ms = dets[k][0].profile(rgb, d)[1]
+                runs[k].append({**ms, "cpu": (time.process_time() - c) * 1000})
+        med = {}
+        for (role, b), ts in runs.items():
             tot = [t["total"] for t in ts]
-            rows.append({"preset": "default", "backend": b, "threads": n, "images": len(ts),
+            med[role, b] = statistics.median(tot)
+            rows.append({"network": role, "preset": dets[role, b][0].cfg.name, "backend": b, "threads": n,
+                         "images": len(ts),
                          **{f"{s}_ms": statistics.median([t[s] for t in ts]) for s in STAGES},
-                         "median_ms": statistics.median(tot), "p90_ms": float(np.percentile(tot, 90)),
+                         "median_ms": med[role, b], "p90_ms": float(np.percentile(tot, 90)),
                          "min_ms": min(tot), "cpu_ms": statistics.median([t["cpu"] for t in ts]),
-                         "loadavg": os.getloadavg()[0], "weights": dets[b][1]})
-        if "torch" in runs and "onnx" in runs:
-            speedup[n] = rows[-2]["median_ms"] / rows[-1]["median_ms"]
-    best = min(rows, key=lambda r: r["median_ms"])
+                         "loadavg": os.getloadavg()[0], "weights": dets[role, b][1]})
+        if ("weights", "torch") in med and ("weights", "onnx") in med:
+            speedup[n] = med["weights", "torch"] / med["weights", "onnx"]
+        over.update({f"{b}/{n}": med["weights", b] / med["baseline", b]
+                     for b in backends if ("weights", b) in med and ("baseline", b) in med})
+    best = min((r for r in rows if r["network"] == "weights"), key=lambda r: r["median_ms"])
     paper_ms = None
     if paper_images > 0:
         n = best["threads"]
@@ -251,12 +263,12 @@ def benchmark(weights: str | Path, images: Sequence[tuple[np.ndarray, np.ndarray
         pdet = Detector.from_config("paper", num_threads=n)
         pts = time_detector(pdet, images[:paper_images], warmup=1)
         paper_ms = statistics.median(pts)
-        rows.append({"preset": "paper", "backend": "torch", "threads": n, "images": len(pts),
+        rows.append({"network": "paper", "preset": "paper", "backend": "torch", "threads": n, "images": len(pts),
                      **{f"{s}_ms": None for s in STAGES},
                      "median_ms": paper_ms, "p90_ms": float(np.percentile(pts, 90)), "min_ms": min(pts),
                      "cpu_ms": None, "loadavg": os.getloadavg()[0], "weights": "random init"})
     ratio = paper_ms / best["median_ms"] if paper_ms else None
-    return {"rows": rows, "onnx_speedup": speedup, "paper_over_default": ratio,
+    return {"rows": rows, "onnx_speedup": speedup, "over_baseline": over, "paper_over_default": ratio,
             "default_best_ms": best["median_ms"], "default_best_backend": best["backend"],
             "default_best_threads": best["threads"], "target_ms": TARGET_MS, "cpu_count": os.cpu_count(),
             "skipped": skipped}

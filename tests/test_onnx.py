@@ -204,6 +204,28 @@ def test_bench_times_both_backends_side_by_side(capsys, weights, export, backend
     assert res["onnx_speedup"]["1"] > 0
 
 
+def test_bench_times_a_baseline_in_the_same_run(capsys, weights, tmp_path):
+    other = tmp_path / "other.pt"
+    Detector.from_config(get_config("default", input_size=160), seed=1).save(other)
+    js = tmp_path / "b.json"
+    rc = bench_detector.main(["--weights", str(other), "--baseline", str(weights), "--images", "2",
+                              "--paper-images", "0", "--threads", "1", "--backends", "torch", "--json", str(js)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "the baseline's median" in out
+    res = json.loads(js.read_text())
+    rows = {r["network"]: r for r in res["rows"]}
+    assert sorted(rows) == ["baseline", "weights"] and rows["weights"]["weights"] == str(other)
+    assert res["over_baseline"]["torch/1"] == pytest.approx(rows["weights"]["median_ms"] / rows["baseline"]["median_ms"])
+    assert res["default_best_ms"] == rows["weights"]["median_ms"]
+
+
+def test_bench_missing_baseline_file(capsys, weights, tmp_path):
+    rc = bench_detector.main(["--weights", str(weights), "--baseline", str(tmp_path / "gone.pt"), "--images", "1",
+                              "--json", str(tmp_path / "b.json")])
+    one_line_error(capsys, rc, "--baseline", "gone.pt")
+    assert not (tmp_path / "b.json").exists()
+
+
 def test_bench_missing_onnx_file(capsys, weights, tmp_path):
     rc = bench_detector.main(["--weights", str(weights), "--images", "1", "--onnx", str(tmp_path / "n.onnx"),
                               "--json", str(tmp_path / "b.json")])

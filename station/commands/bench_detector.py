@@ -2,16 +2,20 @@
 
     grasp-station bench detector [--images 50] [--paper-images 3] [--threads 1,2]
                                  [--backends torch,onnx] [--onnx F.onnx] [--json runs/bench/detector.json]
-                                 [--peers ggcnn,grconvnet]
+                                 [--peers ggcnn,grconvnet] [--baseline default]
 
 Time per image end to end (validation + crop/resize + RG-D + network + decoding to Grasp objects)
 and per stage (preprocess, backbone, proposals, heads, decoding: ``Detector.profile``), medians
-over ``--images`` for the default preset (the shipped weights if present, else a random init: the
-output says which) with each backend at each thread count, the backends interleaved image by image
-in the same run (wall ms per stage, and the CPU ms of the process per image, which other
-processes sharing the cores disturb less); the onnx / torch speed ratio; and the paper preset
-(random init, torch) on fewer images (perception/detect.py ``benchmark``). Prints a table and
-writes ``--json`` atomically.
+over ``--images`` for ``--weights`` (the shipped default.pt if present, else a random init of the
+default preset: the output says which) with each backend at each thread count, the backends
+interleaved image by image in the same run (wall ms per stage, and the CPU ms of the process per
+image, which other processes sharing the cores disturb less); the onnx / torch speed ratio; and the
+paper preset (random init, torch) on fewer images (perception/detect.py ``benchmark``). Prints a
+table and writes ``--json`` atomically.
+
+``--baseline``: a second checkpoint (e.g. ``default``) timed in the same interleaving, each backend
+and thread count, and the ratio of the two medians printed: how a candidate's cost compares with
+today's network, measured under the same load.
 
 ``--peers``: GG-CNN / GR-ConvNet checkpoints or the shipped names ``ggcnn``, ``grconvnet`` (a random
 init of that network while its file is missing: the table says so), timed beside our detector (each
@@ -63,7 +67,10 @@ def peer_list(text: str) -> list[str]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.split("\n")[0])
-    p.add_argument("--weights", default=None, help="default-preset weights (default: shipped file)")
+    p.add_argument("--weights", default=None, help="our detector's weights (default: the shipped default.pt)")
+    p.add_argument("--baseline", default=None, metavar="WEIGHTS",
+                   help="also time these weights (a path, or a shipped name such as default) in the same "
+                        "run, interleaved image by image, and print --weights' cost as a ratio to theirs")
     p.add_argument("--data", default=None, help="dataset dir for real images (default: toy scenes)")
     p.add_argument("--images", type=positive_int, default=50, help="images timed per configuration (default 50)")
     p.add_argument("--paper-images", type=non_negative_int, default=3,
@@ -114,36 +121,44 @@ def main(argv: list[str]) -> int:
         if args.onnx is not None:
             existing_file(args.onnx, "ONNX file")
             existing_file(head_path(args.onnx), "ONNX head file")
-        if weights.is_file():  # a bad file is refused before any image is prepared
-            try:
-                load_checkpoint(weights)
-            except CheckpointError as e:
-                raise UsageError(str(e).splitlines()[0]) from None
+        baseline = resolve_weights(args.baseline) if args.baseline is not None else None
+        if baseline is not None:
+            existing_file(baseline, "--baseline: weights file")
+        for w in (weights, baseline):  # a bad file is refused before any image is prepared
+            if w is not None and w.is_file():
+                try:
+                    load_checkpoint(w)
+                except CheckpointError as e:
+                    raise UsageError(str(e).splitlines()[0]) from None
         _check_peers(args.peers)
         try:
             images, idesc = bench_images(args.images, args.data)
         except ValueError as e:  # a bad manifest, an empty dataset
             raise UsageError(str(e).splitlines()[0]) from None
         try:
-            res = benchmark(weights, images, args.threads, args.paper_images, args.backends, args.onnx)
+            res = benchmark(weights, images, args.threads, args.paper_images, args.backends, args.onnx,
+                            baseline=baseline)
         except CheckpointError as e:
             raise UsageError(str(e).splitlines()[0]) from None
         ratio = res["paper_over_default"]
         best_ms = res["default_best_ms"]
-        wdesc = next((r["weights"] for r in res["rows"] if r["preset"] == "default"), "")
+        wdesc = next((r["weights"] for r in res["rows"] if r["network"] == "weights"), "")
         shown = [{k: v for k, v in r.items() if k != "weights"} for r in res["rows"]]
-        print_table(f"detector ms per image, median per stage and end to end ({idesc}; default preset: "
-                    f"{wdesc})", shown)
+        print_table(f"detector ms per image, median per stage and end to end ({idesc}; weights: {wdesc}"
+                    + (f"; baseline: {baseline}" if baseline else "") + ")", shown)
         for n, x in res["onnx_speedup"].items():
             print(f"{n} thread(s): onnx is {x:.2f}x as fast as torch end to end (torch ms / onnx ms, "
                   "same run, interleaved)")
         for b, why in res["skipped"].items():
             print(f"backend {b} not timed: {why}")
-        one = [r for r in res["rows"] if r["preset"] == "default" and r["threads"] == 1]
+        for key, x in res["over_baseline"].items():
+            b, n = key.split("/")
+            print(f"{b}, {n} thread(s): the weights take {x:.2f}x the baseline's median (same run, interleaved)")
+        one = [r for r in res["rows"] if r["network"] == "weights" and r["threads"] == 1]
         for r in one:
             print(f"{r['backend']}, 1 thread: median {r['median_ms']:.1f} ms; target <= {res['target_ms']:.0f} ms: "
                   f"{'met' if r['median_ms'] <= res['target_ms'] else 'NOT met'}")
-        print(f"default best median {best_ms:.1f} ms ({res['default_best_backend']}, "
+        print(f"best median {best_ms:.1f} ms ({res['default_best_backend']}, "
               f"{res['default_best_threads']} thread(s))" + (f"; paper / default = {ratio:.1f}x" if ratio else ""))
         peers = None
         if args.peers:
@@ -155,7 +170,9 @@ def main(argv: list[str]) -> int:
                 print(f"  {r['network']}: {r['weights']}")
         print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (other processes sharing the "
               "cores slow every number here)")
-        write_json(js, {"peers": peers["rows"] if peers else None,"rows": res["rows"], "onnx_speedup": {str(k): v for k, v in res["onnx_speedup"].items()},
+        write_json(js, {"peers": peers["rows"] if peers else None, "rows": res["rows"],
+                        "onnx_speedup": {str(k): v for k, v in res["onnx_speedup"].items()},
+                        "over_baseline": res["over_baseline"], "baseline": str(baseline) if baseline else None,
                         "paper_over_default": ratio, "default_best_ms": best_ms,
                         "default_best_backend": res["default_best_backend"],
                         "default_best_threads": res["default_best_threads"], "skipped": res["skipped"],
