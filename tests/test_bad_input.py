@@ -109,6 +109,7 @@ PATHS = {
     ("bench dataset", "--json"): "out_file", ("bench planning", "--json"): "out_file",
     ("bench detector", "--weights"): "in_file", ("bench detector", "--data"): "in_dir",
     ("bench detector", "--onnx"): "in_file", ("bench detector", "--json"): "out_file",
+    ("bench detector", "--baseline"): "in_file",
 }
 TEXT = {("scene", "--objects"), ("pick", "--objects"), ("clear", "--objects"), ("validate-labels", "--objects"),
         ("scene", "--meshcat-host"), ("pick", "--sources"), ("pick", "--only"), ("validate-labels", "--only"),
