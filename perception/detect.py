@@ -182,7 +182,7 @@ TARGET_MS = 30.0
 BACKENDS = ("torch", "onnx")
 
 
-def _default_detector(wpath: Path, n: int, backend: str, onnx_path: str | Path | None):
+def _detector_or_random_init(wpath: Path, n: int, backend: str, onnx_path: str | Path | None):
     from perception.detector import Detector
     if wpath.is_file():
         return Detector.from_pretrained(wpath, num_threads=n, backend=backend, onnx_path=onnx_path), str(wpath)
@@ -211,7 +211,7 @@ def benchmark(weights: str | Path, images: Sequence[tuple[np.ndarray, np.ndarray
     to end, median CPU ms of this process per image (less affected by other processes than the
     wall clock), load average; one for the paper preset, network ``paper``), ``onnx_speedup``
     (torch median / onnx median of ``weights``, per thread count), ``over_baseline`` (``weights``
-    median / baseline median per ``"backend/threads"``; empty without a baseline),
+    median / baseline median, per backend and thread count; empty without a baseline),
     ``paper_over_default``, ``default_best_ms`` (the best of ``weights``, and its backend and
     threads), ``target_ms``, ``cpu_count``, ``skipped``."""
     import torch
@@ -228,7 +228,7 @@ def benchmark(weights: str | Path, images: Sequence[tuple[np.ndarray, np.ndarray
                 if b in skipped:
                     continue
                 try:
-                    dets[role, b] = _default_detector(wpath, n, b, onnx)
+                    dets[role, b] = _detector_or_random_init(wpath, n, b, onnx)
                 except OnnxUnavailable as e:
                     skipped[b] = str(e)
         for det, _ in dets.values():
@@ -253,8 +253,9 @@ def benchmark(weights: str | Path, images: Sequence[tuple[np.ndarray, np.ndarray
                          "loadavg": os.getloadavg()[0], "weights": dets[role, b][1]})
         if ("weights", "torch") in med and ("weights", "onnx") in med:
             speedup[n] = med["weights", "torch"] / med["weights", "onnx"]
-        over.update({f"{b}/{n}": med["weights", b] / med["baseline", b]
-                     for b in backends if ("weights", b) in med and ("baseline", b) in med})
+        for b in backends:
+            if ("weights", b) in med and ("baseline", b) in med:
+                over.setdefault(b, {})[n] = med["weights", b] / med["baseline", b]
     best = min((r for r in rows if r["network"] == "weights"), key=lambda r: r["median_ms"])
     paper_ms = None
     if paper_images > 0:

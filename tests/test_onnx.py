@@ -215,7 +215,7 @@ def test_bench_times_a_baseline_in_the_same_run(capsys, weights, tmp_path):
     res = json.loads(js.read_text())
     rows = {r["network"]: r for r in res["rows"]}
     assert sorted(rows) == ["baseline", "weights"] and rows["weights"]["weights"] == str(other)
-    assert res["over_baseline"]["torch/1"] == pytest.approx(rows["weights"]["median_ms"] / rows["baseline"]["median_ms"])
+    assert res["over_baseline"]["torch"]["1"] == pytest.approx(rows["weights"]["median_ms"] / rows["baseline"]["median_ms"])
     assert res["default_best_ms"] == rows["weights"]["median_ms"]
 
 

@@ -50,7 +50,7 @@ def bench_peers(weights: str | Path, peers: Sequence[str], images: Sequence[tupl
     """Our detector (``weights``, or a random init without the file; each of ``backends``) and
     each of ``peers``, timed on one thread, interleaved image by image. Returns ``rows`` and
     ``skipped`` (backend -> why, e.g. onnxruntime missing)."""
-    from perception.detect import _default_detector
+    from perception.detect import _detector_or_random_init
     from perception.onnx_backend import OnnxUnavailable
 
     torch.set_num_threads(1)
@@ -58,7 +58,7 @@ def bench_peers(weights: str | Path, peers: Sequence[str], images: Sequence[tupl
     skipped: dict[str, str] = {}
     for b in backends:
         try:
-            det, desc = _default_detector(Path(weights), 1, b, onnx_path)
+            det, desc = _detector_or_random_init(Path(weights), 1, b, onnx_path)
             dets[f"detector ({b})"] = (det, desc)
         except OnnxUnavailable as e:
             skipped[b] = str(e)

@@ -151,8 +151,7 @@ def main(argv: list[str]) -> int:
                   "same run, interleaved)")
         for b, why in res["skipped"].items():
             print(f"backend {b} not timed: {why}")
-        for key, x in res["over_baseline"].items():
-            b, n = key.split("/")
+        for b, n, x in ((b, n, x) for b, per_n in res["over_baseline"].items() for n, x in per_n.items()):
             print(f"{b}, {n} thread(s): the weights take {x:.2f}x the baseline's median (same run, interleaved)")
         one = [r for r in res["rows"] if r["network"] == "weights" and r["threads"] == 1]
         for r in one:
@@ -172,7 +171,8 @@ def main(argv: list[str]) -> int:
               "cores slow every number here)")
         write_json(js, {"peers": peers["rows"] if peers else None, "rows": res["rows"],
                         "onnx_speedup": {str(k): v for k, v in res["onnx_speedup"].items()},
-                        "over_baseline": res["over_baseline"], "baseline": str(baseline) if baseline else None,
+                        "over_baseline": {b: {str(n): x for n, x in per_n.items()}
+                                          for b, per_n in res["over_baseline"].items()}, "baseline": str(baseline) if baseline else None,
                         "paper_over_default": ratio, "default_best_ms": best_ms,
                         "default_best_backend": res["default_best_backend"],
                         "default_best_threads": res["default_best_threads"], "skipped": res["skipped"],
