@@ -151,8 +151,9 @@ def main(argv: list[str]) -> int:
                   "same run, interleaved)")
         for b, why in res["skipped"].items():
             print(f"backend {b} not timed: {why}")
-        for b, n, x in ((b, n, x) for b, per_n in res["over_baseline"].items() for n, x in per_n.items()):
-            print(f"{b}, {n} thread(s): the weights take {x:.2f}x the baseline's median (same run, interleaved)")
+        for b, per_n in res["over_baseline"].items():
+            for n, x in per_n.items():
+                print(f"{b}, {n} thread(s): the weights take {x:.2f}x the baseline's median (same run, interleaved)")
         one = [r for r in res["rows"] if r["network"] == "weights" and r["threads"] == 1]
         for r in one:
             print(f"{r['backend']}, 1 thread: median {r['median_ms']:.1f} ms; target <= {res['target_ms']:.0f} ms: "
