@@ -171,9 +171,8 @@ def main(argv: list[str]) -> int:
         print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (other processes sharing the "
               "cores slow every number here)")
         write_json(js, {"peers": peers["rows"] if peers else None, "rows": res["rows"],
-                        "onnx_speedup": {str(k): v for k, v in res["onnx_speedup"].items()},
-                        "over_baseline": {b: {str(n): x for n, x in per_n.items()}
-                                          for b, per_n in res["over_baseline"].items()}, "baseline": str(baseline) if baseline else None,
+                        "onnx_speedup": res["onnx_speedup"], "over_baseline": res["over_baseline"],
+                        "baseline": str(baseline) if baseline else None,
                         "paper_over_default": ratio, "default_best_ms": best_ms,
                         "default_best_backend": res["default_best_backend"],
                         "default_best_threads": res["default_best_threads"], "skipped": res["skipped"],
